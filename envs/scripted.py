@@ -1,0 +1,83 @@
+"""A scripted striker: tilt the tool so the hitting point is lowest, bring it above the target,
+strike down. Used by the README demo and the tests; not a learned policy and not the MPPI planner."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .toolhit import ToolHitEnv, _rot_error
+
+
+class ScriptedStriker:
+    """Servo policy in ToolHit's action space. `aim` offsets the point brought onto the target
+    (tool frame, metres) and `target_offset` shifts the aim point on the table (world, metres),
+    so tests can strike with another part of the tool or miss on purpose."""
+
+    def __init__(self, env: ToolHitEnv, aim: np.ndarray | None = None, target_offset=(0.0, 0.0),
+                 hover: float = 0.06, strike_speed: float = 0.4):
+        self.env = env
+        self.aim = None if aim is None else np.asarray(aim, dtype=float)
+        self.target_offset = np.array([*target_offset, 0.0])
+        self.hover, self.strike_speed = hover, strike_speed
+        self.phase = "tilt"
+        d = env.data
+        r_site = d.site_xmat[env.grip_site].reshape(3, 3).copy()
+        finger_axis = r_site[:, 1]
+        # tilting about the finger axis changes the tool pitch; the tool y axis is -finger axis
+        angle = -(env.strike_pitch() - self._current_pitch())
+        self.goal_rot = _axis_angle(finger_axis, angle) @ r_site
+
+    def _current_pitch(self) -> float:
+        from .toolhit import SETTING_POSES
+        return np.deg2rad(SETTING_POSES[self.env.setting]["grasp_pitch_deg"])
+
+    def _aim_point(self) -> np.ndarray:
+        env = self.env
+        if self.aim is None:
+            return env.hit_point_world()
+        d = env.data
+        return d.xpos[env.tool_body] + d.xmat[env.tool_body].reshape(3, 3) @ self.aim
+
+    def __call__(self) -> np.ndarray:
+        env, d = self.env, self.env.data
+        scale = env.cfg["action_scale"]
+        rot_err = _rot_error(self.goal_rot, d.site_xmat[env.grip_site])
+        target = env.target_top_world() + self.target_offset
+        point = self._aim_point()
+        above = target + np.array([0.0, 0.0, self.hover])
+        if self.phase == "tilt" and np.linalg.norm(rot_err) < 0.03:
+            self.phase = "align"
+        if self.phase == "align" and np.linalg.norm((above - point)[:2]) < 0.004 and abs(above[2] - point[2]) < 0.01:
+            self.phase = "strike"
+        if self.phase == "tilt":
+            goal = point + np.array([0.0, 0.0, max(0.0, above[2] - point[2])]) * 0.5
+        elif self.phase == "align":
+            goal = above
+        else:
+            goal = np.array([target[0], target[1], point[2] - self.strike_speed * env.cfg["ctrl_dt"]])
+        dpos = np.clip((goal - point) / scale["pos"], -1.0, 1.0)
+        drot = np.clip(rot_err / scale["rot"], -1.0, 1.0)
+        return np.concatenate([dpos, drot, [1.0]]).astype(np.float32)
+
+
+def _axis_angle(axis: np.ndarray, angle: float) -> np.ndarray:
+    axis = axis / np.linalg.norm(axis)
+    k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    return np.eye(3) + np.sin(angle) * k + (1 - np.cos(angle)) * k @ k
+
+
+def run_strike(env: ToolHitEnv, max_steps: int = 200, **kwargs) -> dict:
+    """Roll the scripted striker out from the env's current state; returns the last info and frames."""
+    policy = ScriptedStriker(env, **kwargs)
+    info: dict = {}
+    frames = []
+    for _ in range(max_steps):
+        obs, _, terminated, truncated, info = env.step(policy())
+        if "pixels" in obs:
+            frames.append(obs["pixels"]["agentview"])
+        if terminated or truncated:
+            break
+    info = dict(info)
+    info["frames"] = frames
+    info["phase"] = policy.phase
+    return info

@@ -1,0 +1,486 @@
+"""ToolHit-v0: strike a target cube with the designated hitting point of a tool held by a Franka Panda.
+
+The paper's simulation benchmark (FORGE, Sec. 4.1, Fig. 3, Appx. A): 7 tools x 3 settings, a
+randomised target cube and a randomised hitting point among each tool's candidates.
+
+Action (7,) float32 in [-1, 1], robomimic/robosuite OSC_POSE convention at 20 Hz:
+    [dx, dy, dz] * 0.05 m, [rx, ry, rz] (axis-angle, world frame) * 0.5 rad, gripper (-1 open, +1 closed).
+It is tracked by damped-least-squares differential IK into joint targets for the Panda's joint PD
+actuators, which MuJoCo integrates for 25 physics steps of 2 ms.
+
+Observation (Dict):
+    pixels/agentview   (H, W, 3) uint8          front camera (only when obs_type has "pixels")
+    agent_pos          (23,) float32            joint pos (7), joint vel (7), grip-site pos (3),
+                                                grip-site quat wxyz (4), finger positions (2)
+    keypoints          (7, 2) float32 pixels    [hitting point, target point, 5 tool keypoints], x right, y down
+    keypoints_visible  (7,) float32             1 if the point is in the image and not occluded
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+from gymnasium import spaces
+
+from .camera import farthest_point_sampling, pixel_ray, project
+from .scene import GROUP_PANDA_COLLISION, GROUP_PANDA_VISUAL, GROUP_SCENE, build_model
+from .tools import TOOL_SPECS, TOOLS, strike_pitch
+
+SETTINGS = (1, 2, 3)
+N_KEYPOINTS = 7
+N_TOOL_KEYPOINTS = 5
+AGENT_POS_DIM = 23
+ARM_HOME = np.array([0.0, 0.2, 0.0, -2.2, 0.0, 0.85, 0.785])  # IK seed, radians
+
+
+def default_config() -> dict[str, Any]:
+    """Control, physics and task constants (units in the keys' comments)."""
+    return {
+        "ctrl_dt": 0.05,  # s, 20 Hz as robomimic
+        "sim_dt": 0.002,  # s, MuJoCo timestep (xmls/scene.xml)
+        "episode_length": 200,  # control steps (10 s)
+        "action_scale": {"pos": 0.05, "rot": 0.5},  # m and rad per step at |action| = 1 (OSC_POSE output_max)
+        "ik_damping": 0.05,  # damped least squares lambda
+        "ik_nullspace_gain": 0.2,  # pull towards the setting's start posture in the Jacobian null space
+        "success_radius": 0.03,  # m, contact must lie this close to the designated hitting point
+        "strike_speed": 0.05,  # m/s, the hitting point must move down at least this fast at contact
+        "drop_steps": 3,  # control steps without finger contact before the tool counts as dropped
+        "substep_checks": 5,  # contact checks per control step (every 5 physics steps)
+        "start_clearance": 0.12,  # m, lowest tool point above the table at reset
+        "target_region": {"x": (0.42, 0.62), "y": (-0.2, 0.2)},  # m, target cube centre on the table
+        "target_half_size": 0.025,  # m
+    }
+
+
+# The three initial configurations of every tool (docs/env.md): where the hand starts, which way the
+# tool points (heading of its long axis about world z) and how it is held (grasp pitch of the tool
+# between the fingers, about the finger axis).
+SETTING_POSES = {
+    1: {"grip_xy": (0.50, -0.10), "heading_deg": 90.0, "grasp_pitch_deg": 0.0},
+    2: {"grip_xy": (0.46, 0.12), "heading_deg": -90.0, "grasp_pitch_deg": 15.0},
+    3: {"grip_xy": (0.56, -0.02), "heading_deg": 60.0, "grasp_pitch_deg": -15.0},
+}
+
+
+def _rot_z(a: float) -> np.ndarray:
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def _rot_y(a: float) -> np.ndarray:
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
+_FLIP = np.diag([1.0, -1.0, -1.0])  # grip-site frame <-> tool frame (z down vs z up, y mirrored)
+
+
+class ToolHitEnv(gym.Env):
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 20}
+
+    def __init__(
+        self,
+        tool: str = "hammer",
+        setting: int = 1,
+        obs_type: str = "pixels_agent_pos",
+        observation_height: int = 128,
+        observation_width: int = 128,
+        render_mode: str | None = "rgb_array",
+        visual_meshes: bool = False,
+        max_episode_steps: int | None = None,
+    ):
+        if tool not in TOOL_SPECS:
+            raise ValueError(f"unknown tool {tool!r}: choose one of {', '.join(TOOLS)}")
+        if setting not in SETTINGS:
+            raise ValueError(f"unknown setting {setting!r}: choose one of {', '.join(map(str, SETTINGS))}")
+        if obs_type not in ("pixels_agent_pos", "agent_pos"):
+            raise ValueError(f"unknown obs_type {obs_type!r}: choose 'pixels_agent_pos' or 'agent_pos'")
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"unknown render_mode {render_mode!r}: ToolHit renders only 'rgb_array'")
+        if observation_height < 16 or observation_width < 16:
+            raise ValueError("observation_height and observation_width must be >= 16 pixels")
+        self._init_kwargs = dict(
+            tool=tool, setting=setting, obs_type=obs_type, observation_height=observation_height,
+            observation_width=observation_width, render_mode=render_mode, visual_meshes=visual_meshes,
+            max_episode_steps=max_episode_steps,
+        )
+        self.cfg = default_config()
+        self.tool = tool
+        self.setting = setting
+        self.obs_type = obs_type
+        self.render_mode = render_mode
+        self.height, self.width = observation_height, observation_width
+        self.spec_tool = TOOL_SPECS[tool]
+        self._max_episode_steps = max_episode_steps or self.cfg["episode_length"]
+        self.task = f"{tool}_setting{setting}"
+        self.task_description = (
+            f"Strike the red target cube with the marked hitting point of the {self.spec_tool.description}."
+        )
+
+        self.model = build_model(self.spec_tool)
+        self.data = mujoco.MjData(self.model)
+        self._n_substeps = int(round(self.cfg["ctrl_dt"] / self.model.opt.timestep))
+        self._lookup_ids()
+        self._scene_option = mujoco.MjvOption()
+        self._scene_option.geomgroup[:] = 0
+        self._scene_option.geomgroup[GROUP_SCENE] = 1
+        self._scene_option.geomgroup[GROUP_PANDA_VISUAL if visual_meshes else GROUP_PANDA_COLLISION] = 1
+        self._ray_groups = np.array(self._scene_option.geomgroup, dtype=np.uint8)
+        self._renderer: mujoco.Renderer | None = None
+        self._start_q, self._tool_in_site = self._start_configuration()
+
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(7,), dtype=np.float32)
+        obs_spaces: dict[str, spaces.Space] = {
+            "agent_pos": spaces.Box(-np.inf, np.inf, shape=(AGENT_POS_DIM,), dtype=np.float32),
+            "keypoints": spaces.Box(-np.inf, np.inf, shape=(N_KEYPOINTS, 2), dtype=np.float32),
+            "keypoints_visible": spaces.Box(0.0, 1.0, shape=(N_KEYPOINTS,), dtype=np.float32),
+        }
+        if "pixels" in obs_type:
+            obs_spaces["pixels"] = spaces.Dict(
+                {"agentview": spaces.Box(0, 255, shape=(self.height, self.width, 3), dtype=np.uint8)}
+            )
+        self.observation_space = spaces.Dict(obs_spaces)
+
+        # episode state (set by reset)
+        self.hit_index = 0
+        self.tool_keypoints_local = np.zeros((N_TOOL_KEYPOINTS, 3))
+        self._steps = 0
+        self._no_grip_steps = 0
+        self._last_frame: np.ndarray | None = None
+
+    # ------------------------------------------------------------------ model lookups
+    def _lookup_ids(self) -> None:
+        m = self.model
+        name2id = lambda t, n: mujoco.mj_name2id(m, t, n)  # noqa: E731
+        self.grip_site = name2id(mujoco.mjtObj.mjOBJ_SITE, "grip")
+        self.cam_id = name2id(mujoco.mjtObj.mjOBJ_CAMERA, "agentview")
+        self.tool_body = name2id(mujoco.mjtObj.mjOBJ_BODY, "tool")
+        self.target_body = name2id(mujoco.mjtObj.mjOBJ_BODY, "target")
+        self.target_mocap = int(m.body_mocapid[self.target_body])
+        self.target_geom = name2id(mujoco.mjtObj.mjOBJ_GEOM, "target_cube")
+        self.table_geom = name2id(mujoco.mjtObj.mjOBJ_GEOM, "table")
+        self.pad_geoms = np.array([name2id(mujoco.mjtObj.mjOBJ_GEOM, n) for n in ("left_pad", "right_pad")])
+        self.tool_geoms = np.flatnonzero(m.geom_bodyid == self.tool_body)
+        self.hit_sites = np.array(
+            [name2id(mujoco.mjtObj.mjOBJ_SITE, f"hit_{i}") for i in range(len(self.spec_tool.hit_points))]
+        )
+        joint_names = [f"joint{i}" for i in range(1, 8)]
+        jids = [name2id(mujoco.mjtObj.mjOBJ_JOINT, n) for n in joint_names]
+        self.arm_qadr = np.array([m.jnt_qposadr[j] for j in jids])
+        self.arm_dofadr = np.array([m.jnt_dofadr[j] for j in jids])
+        self.arm_range = m.jnt_range[jids].copy()
+        fids = [name2id(mujoco.mjtObj.mjOBJ_JOINT, n) for n in ("finger_joint1", "finger_joint2")]
+        self.finger_qadr = np.array([m.jnt_qposadr[j] for j in fids])
+        tj = name2id(mujoco.mjtObj.mjOBJ_JOINT, "tool_free")
+        self.tool_qadr = int(m.jnt_qposadr[tj])
+        self.tool_dofadr = int(m.jnt_dofadr[tj])
+
+    # ------------------------------------------------------------------ start pose (IK, deterministic)
+    def _start_configuration(self) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray]]:
+        pose = SETTING_POSES[self.setting]
+        heading = np.deg2rad(pose["heading_deg"])
+        r_site = _rot_z(heading) @ _FLIP  # hand vertical, fingers across the tool
+        # tool in the grip-site frame: mirrored axes, then pitched about the finger axis
+        r_tool_in_site = _FLIP @ _rot_y(np.deg2rad(pose["grasp_pitch_deg"]))
+        pts = self.spec_tool.surface_samples() @ r_tool_in_site.T  # in the site frame, z down
+        depth = float(pts[:, 2].max())  # how far the tool reaches below the grip site
+        goal_pos = np.array([*pose["grip_xy"], depth + self.cfg["start_clearance"]])
+        q = self._solve_ik(goal_pos, r_site, ARM_HOME.copy())
+        return q, (np.zeros(3), r_tool_in_site)
+
+    def _solve_ik(self, pos: np.ndarray, rot: np.ndarray, q: np.ndarray, iters: int = 300) -> np.ndarray:
+        m, d = self.model, mujoco.MjData(self.model)
+        jac_p, jac_r = np.zeros((3, m.nv)), np.zeros((3, m.nv))
+        for _ in range(iters):
+            d.qpos[self.arm_qadr] = q
+            mujoco.mj_kinematics(m, d)
+            mujoco.mj_comPos(m, d)
+            err = np.concatenate([pos - d.site_xpos[self.grip_site], _rot_error(rot, d.site_xmat[self.grip_site])])
+            if np.linalg.norm(err) < 1e-6:
+                break
+            mujoco.mj_jacSite(m, d, jac_p, jac_r, self.grip_site)
+            j = np.vstack([jac_p, jac_r])[:, self.arm_dofadr]
+            dq = j.T @ np.linalg.solve(j @ j.T + 1e-4 * np.eye(6), err)
+            q = np.clip(q + dq, self.arm_range[:, 0], self.arm_range[:, 1])
+        if np.linalg.norm(err) > 1e-3:
+            raise RuntimeError(f"IK did not reach the start pose of setting {self.setting} (error {err})")
+        return q
+
+    # ------------------------------------------------------------------ gym API
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        m, d, cfg = self.model, self.data, self.cfg
+        mujoco.mj_resetData(m, d)
+        region = cfg["target_region"]
+        target_xy = np.array([self.np_random.uniform(*region["x"]), self.np_random.uniform(*region["y"])])
+        self.hit_index = int(self.np_random.integers(len(self.spec_tool.hit_points)))
+        if options and "hit_index" in options:
+            self.hit_index = int(options["hit_index"])
+        if options and "target_xy" in options:
+            target_xy = np.asarray(options["target_xy"], dtype=float)
+        d.mocap_pos[self.target_mocap] = [target_xy[0], target_xy[1], cfg["target_half_size"]]
+
+        d.qpos[self.arm_qadr] = self._start_q
+        d.ctrl[:7] = self._start_q
+        mujoco.mj_kinematics(m, d)
+        site_pos, site_rot = d.site_xpos[self.grip_site].copy(), d.site_xmat[self.grip_site].reshape(3, 3)
+        offset, r_tool_in_site = self._tool_in_site
+        tool_rot = site_rot @ r_tool_in_site
+        quat = np.zeros(4)
+        mujoco.mju_mat2Quat(quat, tool_rot.ravel())
+        d.qpos[self.tool_qadr : self.tool_qadr + 3] = site_pos + site_rot @ offset
+        d.qpos[self.tool_qadr + 3 : self.tool_qadr + 7] = quat
+        half_w = self.spec_tool.grip_half_width
+        d.qpos[self.finger_qadr] = half_w  # pads touching the grasp region
+        d.ctrl[7:9] = 0.0  # closing: each finger squeezes with its 70 N limit
+        mujoco.mj_forward(m, d)
+        mujoco.mj_step(m, d, 50)  # 0.1 s for the grasp to settle
+        self._steps = 0
+        self._no_grip_steps = 0
+        self._tool_keypoints_from_mask()
+        obs = self._get_obs()
+        return obs, self._info(success=False, dropped=False, wrong_contact=False)
+
+    def step(self, action):
+        action = np.asarray(action, dtype=np.float64)
+        if action.shape != (7,):
+            raise ValueError(f"action must have shape (7,), got {action.shape}")
+        if not np.all(np.isfinite(action)):
+            raise ValueError(f"action contains NaN or inf: {action.tolist()}; the policy output is invalid")
+        action = np.clip(action, -1.0, 1.0)  # learned policies overshoot (robosuite clips too)
+        self._apply_action(action)
+
+        m, d, cfg = self.model, self.data, self.cfg
+        n_chunks = cfg["substep_checks"]
+        chunk = self._n_substeps // n_chunks
+        success = wrong_contact = False
+        hit_site = self.hit_sites[self.hit_index]
+        for _ in range(n_chunks):
+            z_before = d.site_xpos[hit_site][2]
+            mujoco.mj_step(m, d, chunk)
+            down_speed = (z_before - d.site_xpos[hit_site][2]) / (chunk * m.opt.timestep)
+            s, w = self._target_contacts(d.site_xpos[hit_site], down_speed)
+            success |= s
+            wrong_contact |= w
+            if success:
+                break
+        self._steps += 1
+        gripped = self._tool_touches_fingers()
+        self._no_grip_steps = 0 if gripped else self._no_grip_steps + 1
+        tool_pos = d.xpos[self.tool_body]
+        dropped = bool(
+            self._no_grip_steps >= cfg["drop_steps"]
+            or np.linalg.norm(tool_pos - d.site_xpos[self.grip_site]) > 0.5
+        )
+        obs = self._get_obs()
+        terminated = bool(success or dropped)
+        truncated = bool(self._steps >= self._max_episode_steps and not terminated)
+        return obs, float(success), terminated, truncated, self._info(success, dropped, wrong_contact)
+
+    def render(self):
+        if self.render_mode != "rgb_array":
+            return None
+        return self._render_rgb()
+
+    def close(self):
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    # ------------------------------------------------------------------ control
+    def _apply_action(self, action: np.ndarray) -> None:
+        m, d, cfg = self.model, self.data, self.cfg
+        dpos = action[:3] * cfg["action_scale"]["pos"]
+        drot = action[3:6] * cfg["action_scale"]["rot"]
+        jac_p, jac_r = np.zeros((3, m.nv)), np.zeros((3, m.nv))
+        mujoco.mj_jacSite(m, d, jac_p, jac_r, self.grip_site)
+        j = np.vstack([jac_p, jac_r])[:, self.arm_dofadr]
+        lam2 = cfg["ik_damping"] ** 2
+        jjt = j @ j.T + lam2 * np.eye(6)
+        dq = j.T @ np.linalg.solve(jjt, np.concatenate([dpos, drot]))
+        q = d.qpos[self.arm_qadr]
+        j_pinv = j.T @ np.linalg.solve(jjt, np.eye(6))
+        dq += (np.eye(7) - j_pinv @ j) @ (cfg["ik_nullspace_gain"] * (self._start_q - q))
+        d.ctrl[:7] = np.clip(q + dq, self.arm_range[:, 0], self.arm_range[:, 1])
+        # gripper: +1 closes (finger target 0 m), -1 opens (0.04 m per finger)
+        d.ctrl[7:9] = 0.04 * (1.0 - action[6]) / 2.0
+
+    # ------------------------------------------------------------------ contacts
+    def _target_contacts(self, hit_pos: np.ndarray, down_speed: float) -> tuple[bool, bool]:
+        """(valid strike, contact by another part of the tool) among the current contacts."""
+        d = self.data
+        if d.ncon == 0:
+            return False, False
+        geoms = d.contact.geom[: d.ncon]
+        with_target = (geoms == self.target_geom).any(axis=1)
+        by_tool = np.isin(geoms, self.tool_geoms).any(axis=1)
+        idx = np.flatnonzero(with_target & by_tool)
+        if len(idx) == 0:
+            return False, False
+        near = np.linalg.norm(d.contact.pos[idx] - hit_pos, axis=1) <= self.cfg["success_radius"]
+        valid = bool(near.any() and down_speed >= self.cfg["strike_speed"])
+        return valid, bool((~near).any())
+
+    def _tool_touches_fingers(self) -> bool:
+        d = self.data
+        if d.ncon == 0:
+            return False
+        geoms = d.contact.geom[: d.ncon]
+        pads = np.isin(geoms, self.pad_geoms).any(axis=1)
+        tool = np.isin(geoms, self.tool_geoms).any(axis=1)
+        return bool((pads & tool).any())
+
+    # ------------------------------------------------------------------ keypoints
+    def _tool_keypoints_from_mask(self) -> None:
+        """Choose the 5 tool keypoints as in the paper: tool mask from a segmentation render, farthest
+        point sampling seeded at the hitting point; then fix them on the tool body (ray cast through
+        each chosen pixel) so they are tracked exactly for the rest of the episode."""
+        m, d = self.model, self.data
+        seg = self._render_segmentation()
+        is_tool = (seg[..., 1] == mujoco.mjtObj.mjOBJ_GEOM) & np.isin(seg[..., 0], self.tool_geoms)
+        ys, xs = np.nonzero(is_tool)
+        pixels = np.stack([xs + 0.5, ys + 0.5], axis=1)
+        hit_px, _ = project(m, d, self.cam_id, d.site_xpos[self.hit_sites[self.hit_index]][None], self.height, self.width)
+        order = farthest_point_sampling(pixels, hit_px[0], min(len(pixels), 4 * N_TOOL_KEYPOINTS))
+        tool_pos, tool_rot = d.xpos[self.tool_body], d.xmat[self.tool_body].reshape(3, 3)
+        local: list[np.ndarray] = []
+        geomid = np.zeros(1, dtype=np.int32)
+        for i in order:
+            origin, direction = pixel_ray(m, d, self.cam_id, pixels[i], self.height, self.width)
+            dist = mujoco.mj_ray(m, d, origin, direction, self._ray_groups, 1, -1, geomid)
+            if dist < 0 or m.geom_bodyid[geomid[0]] != self.tool_body:
+                continue  # a silhouette pixel whose centre ray grazes past the tool
+            local.append(tool_rot.T @ (origin + dist * direction - tool_pos))
+            if len(local) == N_TOOL_KEYPOINTS:
+                break
+        if len(local) < N_TOOL_KEYPOINTS:
+            raise RuntimeError(f"only {len(local)} tool keypoints found on the {self.tool} mask; is the tool in view?")
+        self.tool_keypoints_local = np.array(local)
+
+    def keypoints_world(self) -> np.ndarray:
+        """(7, 3) metres: hitting point, target point (cube top centre), 5 tool keypoints."""
+        d = self.data
+        tool_pos, tool_rot = d.xpos[self.tool_body], d.xmat[self.tool_body].reshape(3, 3)
+        target = d.mocap_pos[self.target_mocap] + np.array([0.0, 0.0, self.cfg["target_half_size"]])
+        hit = d.site_xpos[self.hit_sites[self.hit_index]]
+        return np.vstack([hit, target, tool_pos + self.tool_keypoints_local @ tool_rot.T])
+
+    def _keypoints(self) -> tuple[np.ndarray, np.ndarray]:
+        m, d = self.model, self.data
+        pts = self.keypoints_world()
+        px, depth = project(m, d, self.cam_id, pts, self.height, self.width)
+        inside = (depth > 0) & (px[:, 0] >= 0) & (px[:, 0] < self.width) & (px[:, 1] >= 0) & (px[:, 1] < self.height)
+        visible = np.zeros(N_KEYPOINTS, dtype=np.float32)
+        cam = d.cam_xpos[self.cam_id]
+        owner = [self.tool_body, self.target_body] + [self.tool_body] * N_TOOL_KEYPOINTS
+        geomid = np.zeros(1, dtype=np.int32)
+        for k in np.flatnonzero(inside):
+            vec = pts[k] - cam
+            dist_pt = np.linalg.norm(vec)
+            dist = mujoco.mj_ray(m, d, cam, vec / dist_pt, self._ray_groups, 1, -1, geomid)
+            # not occluded: nothing hit before the point, or the first hit is the point's own body
+            # within the tool's thickness (points on the far face of a 3 cm book are still drawn)
+            own = dist >= 0 and m.geom_bodyid[geomid[0]] == owner[k] and dist >= dist_pt - 0.035
+            visible[k] = float(dist < 0 or dist >= dist_pt - 0.005 or own)
+        return px.astype(np.float32), visible
+
+    # ------------------------------------------------------------------ observation
+    def _agent_pos(self) -> np.ndarray:
+        d = self.data
+        quat = np.zeros(4)
+        mujoco.mju_mat2Quat(quat, d.site_xmat[self.grip_site])
+        return np.concatenate(
+            [d.qpos[self.arm_qadr], d.qvel[self.arm_dofadr], d.site_xpos[self.grip_site], quat, d.qpos[self.finger_qadr]]
+        ).astype(np.float32)
+
+    def _get_obs(self) -> dict[str, Any]:
+        kp, vis = self._keypoints()
+        obs: dict[str, Any] = {"agent_pos": self._agent_pos(), "keypoints": kp, "keypoints_visible": vis}
+        if "pixels" in self.obs_type:
+            self._last_frame = self._render_rgb()
+            obs["pixels"] = {"agentview": self._last_frame}
+        return obs
+
+    def _info(self, success: bool, dropped: bool, wrong_contact: bool) -> dict[str, Any]:
+        return {
+            "is_success": bool(success),
+            "tool_dropped": bool(dropped),
+            "wrong_part_contact": bool(wrong_contact),
+            "hit_index": self.hit_index,
+            "hit_point_name": self.spec_tool.hit_points[self.hit_index].name,
+            "target_pos": self.data.mocap_pos[self.target_mocap].copy(),
+            "tool": self.tool,
+            "setting": self.setting,
+        }
+
+    # ------------------------------------------------------------------ rendering
+    def _get_renderer(self) -> mujoco.Renderer:
+        if self._renderer is None:
+            self._renderer = mujoco.Renderer(self.model, self.height, self.width)
+            self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = False
+            self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = False
+            self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = False
+        return self._renderer
+
+    def _render_rgb(self) -> np.ndarray:
+        r = self._get_renderer()
+        r.update_scene(self.data, camera=self.cam_id, scene_option=self._scene_option)
+        return r.render().copy()
+
+    def _render_segmentation(self) -> np.ndarray:
+        r = self._get_renderer()
+        r.enable_segmentation_rendering()
+        try:
+            r.update_scene(self.data, camera=self.cam_id, scene_option=self._scene_option)
+            return r.render().copy()
+        finally:
+            r.disable_segmentation_rendering()
+
+    # ------------------------------------------------------------------ helpers for scripts and tests
+    def strike_pitch(self) -> float:
+        """Tool pitch (rad) at which the designated hitting point is the tool's lowest point."""
+        return strike_pitch(self.spec_tool, self.hit_index)
+
+    def hit_point_world(self) -> np.ndarray:
+        return self.data.site_xpos[self.hit_sites[self.hit_index]].copy()
+
+    def target_top_world(self) -> np.ndarray:
+        return self.keypoints_world()[1].copy()
+
+    # ------------------------------------------------------------------ pickling
+    def __getstate__(self):
+        d = self.data
+        return {
+            "kwargs": self._init_kwargs,
+            "time": d.time, "qpos": d.qpos.copy(), "qvel": d.qvel.copy(), "act": d.act.copy(),
+            "ctrl": d.ctrl.copy(), "mocap_pos": d.mocap_pos.copy(), "mocap_quat": d.mocap_quat.copy(),
+            "qacc_warmstart": d.qacc_warmstart.copy(),
+            "hit_index": self.hit_index, "tool_keypoints_local": self.tool_keypoints_local.copy(),
+            "steps": self._steps, "no_grip_steps": self._no_grip_steps,
+            "np_random": self._np_random,
+        }
+
+    def __setstate__(self, state):
+        self.__init__(**state["kwargs"])
+        d = self.data
+        d.time = state["time"]
+        for key in ("qpos", "qvel", "act", "ctrl", "mocap_pos", "mocap_quat", "qacc_warmstart"):
+            getattr(d, key)[:] = state[key]
+        mujoco.mj_forward(self.model, d)
+        self.hit_index = state["hit_index"]
+        self.tool_keypoints_local = state["tool_keypoints_local"]
+        self._steps, self._no_grip_steps = state["steps"], state["no_grip_steps"]
+        self._np_random = state["np_random"]
+
+
+def _rot_error(goal: np.ndarray, current_flat: np.ndarray) -> np.ndarray:
+    """Axis-angle (world frame) rotating `current` onto `goal`."""
+    err = goal @ current_flat.reshape(3, 3).T
+    quat = np.zeros(4)
+    mujoco.mju_mat2Quat(quat, err.ravel())
+    vel = np.zeros(3)
+    mujoco.mju_quat2Vel(vel, quat, 1.0)
+    return vel

@@ -1,0 +1,240 @@
+"""The seven FORGE tools as data: primitive geoms, masses, grasp region and candidate hitting points.
+
+Tool frame (metres): origin at the grasp centre (the point midway between the finger pads), x along
+the tool's long axis away from the hand, y across the grip (the finger closing axis), z "up" in the
+held pose of setting 1. `envs/scene.py` turns these specs into MuJoCo bodies with MjSpec.
+
+Shapes, sizes and masses follow the real objects of the paper's benchmark (Sec. 4.1, Fig. 3): a claw
+hammer, a T-shaped object, a (hand) pickaxe, a YCB-style mustard bottle, a kitchen scoop, a shoe
+and a hardback book. Masses are those of light real objects the Panda can swing (<= 0.5 kg).
+Candidate hitting points lie on each tool's boundary; each is named and its position is derived
+from a geom (so it stays on the surface if a size is edited).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+TOOLS = ("hammer", "tobject", "pickaxe", "mustard", "scoop", "shoe", "book")
+
+
+@dataclass(frozen=True)
+class GeomSpec:
+    name: str
+    type: str  # "box" | "capsule" | "cylinder" (capsule/cylinder axis = the geom's local z)
+    size: tuple[float, ...]  # MuJoCo half-sizes, metres
+    pos: tuple[float, float, float]  # centre in the tool frame, metres
+    pitch_deg: float = 0.0  # rotation about the tool y axis, degrees
+    mass: float = 0.0  # kg
+    rgba: tuple[float, float, float, float] = (0.6, 0.6, 0.6, 1.0)
+
+    def rotation(self) -> np.ndarray:
+        a = np.deg2rad(self.pitch_deg)
+        c, s = np.cos(a), np.sin(a)
+        return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+    def to_tool(self, local: tuple[float, float, float]) -> np.ndarray:
+        """A point given in this geom's local frame, expressed in the tool frame."""
+        return np.asarray(self.pos) + self.rotation() @ np.asarray(local, dtype=float)
+
+    def surface_samples(self, n: int = 6) -> np.ndarray:
+        """Points on the geom's surface (corners/edges and a grid), in the tool frame: (N, 3)."""
+        if self.type == "box":
+            hx, hy, hz = self.size
+            g = np.linspace(-1.0, 1.0, n)
+            pts = [(x * hx, y * hy, z * hz) for x in g for y in (-1, 1) for z in g]
+            pts += [(x * hx, y * hy, z * hz) for x in (-1, 1) for y in g for z in g]
+        else:
+            r, h = self.size[0], self.size[1]
+            ang = np.linspace(0.0, 2 * np.pi, 4 * n, endpoint=False)
+            zs = np.linspace(-h, h, n)
+            pts = [(r * np.cos(a), r * np.sin(a), z) for a in ang for z in zs]
+            if self.type == "capsule":
+                pts += [(0.0, 0.0, h + r), (0.0, 0.0, -h - r)]
+        return np.array([self.to_tool(p) for p in pts])
+
+
+@dataclass(frozen=True)
+class HitPoint:
+    name: str
+    geom: str  # the geom it lies on
+    local: tuple[float, float, float]  # position in that geom's frame, metres
+
+
+@dataclass(frozen=True)
+class ToolSpec:
+    name: str
+    description: str
+    geoms: tuple[GeomSpec, ...]
+    grasp_geom: str  # the geom squeezed by the fingers (its y half-size is the half grip width)
+    hit_points: tuple[HitPoint, ...]
+    friction: float = 1.2
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def mass(self) -> float:
+        return float(sum(g.mass for g in self.geoms))
+
+    def geom(self, name: str) -> GeomSpec:
+        for g in self.geoms:
+            if g.name == name:
+                return g
+        raise KeyError(f"tool {self.name!r} has no geom {name!r}")
+
+    @property
+    def grip_half_width(self) -> float:
+        """Half the grasp region's width across the fingers, metres."""
+        return float(self.geom(self.grasp_geom).size[1])
+
+    def hit_point_positions(self) -> np.ndarray:
+        """Candidate hitting points in the tool frame: (N, 3) metres."""
+        return np.array([self.geom(h.geom).to_tool(h.local) for h in self.hit_points])
+
+    def surface_samples(self) -> np.ndarray:
+        return np.concatenate([g.surface_samples() for g in self.geoms])
+
+
+WOOD = (0.62, 0.45, 0.25, 1.0)
+STEEL = (0.55, 0.57, 0.62, 1.0)
+RUBBER = (0.12, 0.12, 0.14, 1.0)
+
+
+def _spec(name, description, geoms, grasp, hits, **kw) -> ToolSpec:
+    return ToolSpec(name, description, tuple(geoms), grasp, tuple(HitPoint(*h) for h in hits), **kw)
+
+
+TOOL_SPECS: dict[str, ToolSpec] = {
+    # 33 cm claw hammer, 0.45 kg, steel head perpendicular to a wooden handle; striking face down.
+    "hammer": _spec(
+        "hammer",
+        "a claw hammer",
+        [
+            GeomSpec("handle", "box", (0.145, 0.013, 0.016), (0.095, 0.0, 0.0), mass=0.14, rgba=WOOD),
+            GeomSpec("head", "box", (0.016, 0.014, 0.045), (0.255, 0.0, -0.01), mass=0.22, rgba=STEEL),
+            GeomSpec("face", "cylinder", (0.016, 0.012), (0.255, 0.0, -0.067), mass=0.06, rgba=STEEL),
+            GeomSpec("claw", "box", (0.01, 0.011, 0.028), (0.242, 0.0, 0.06), pitch_deg=-25, mass=0.03, rgba=STEEL),
+        ],
+        "handle",
+        [
+            ("face", "face", (0.0, 0.0, -0.012)),
+            ("butt", "handle", (-0.145, 0.0, -0.016)),
+        ],
+    ),
+    # T-shaped object (the paper's "tobject"): a 20 cm stem ending in a 16 cm crossbar, 0.2 kg.
+    "tobject": _spec(
+        "tobject",
+        "a T-shaped object",
+        [
+            GeomSpec("stem", "box", (0.1, 0.012, 0.012), (0.06, 0.0, 0.0), mass=0.08, rgba=(0.2, 0.45, 0.8, 1)),
+            GeomSpec("bar", "box", (0.012, 0.012, 0.08), (0.172, 0.0, 0.0), mass=0.12, rgba=(0.2, 0.45, 0.8, 1)),
+        ],
+        "stem",
+        [
+            ("bar_low_end", "bar", (0.0, 0.0, -0.08)),
+            ("stem_end", "stem", (-0.1, 0.0, -0.012)),
+        ],
+    ),
+    # Hand pickaxe, 0.5 kg: 32 cm handle, curved steel head with a pick (down) and an adze (up).
+    "pickaxe": _spec(
+        "pickaxe",
+        "a pickaxe",
+        [
+            GeomSpec("handle", "box", (0.16, 0.013, 0.016), (0.11, 0.0, 0.0), mass=0.2, rgba=WOOD),
+            GeomSpec("pick", "box", (0.011, 0.011, 0.075), (0.272, 0.0, -0.062), pitch_deg=20, mass=0.15, rgba=STEEL),
+            GeomSpec("adze", "box", (0.011, 0.013, 0.06), (0.272, 0.0, 0.055), pitch_deg=-20, mass=0.15, rgba=STEEL),
+        ],
+        "handle",
+        [
+            ("pick_tip", "pick", (0.0, 0.0, -0.075)),
+            ("butt", "handle", (-0.16, 0.0, -0.016)),
+        ],
+    ),
+    # Mustard bottle (YCB 006, 19 x 9.5 x 6 cm) held across its 6 cm depth near its base, 0.4 kg.
+    "mustard": _spec(
+        "mustard",
+        "a mustard bottle",
+        [
+            GeomSpec("body", "box", (0.075, 0.03, 0.045), (0.045, 0.0, 0.0), mass=0.36, rgba=(0.95, 0.8, 0.1, 1)),
+            GeomSpec("shoulder", "box", (0.012, 0.022, 0.03), (0.132, 0.0, 0.008), mass=0.02, rgba=(0.95, 0.8, 0.1, 1)),
+            GeomSpec("cap", "capsule", (0.011, 0.012), (0.16, 0.0, 0.02), pitch_deg=90, mass=0.02, rgba=(0.9, 0.1, 0.1, 1)),
+        ],
+        "body",
+        [
+            ("base_edge", "body", (-0.075, 0.0, -0.045)),
+            ("front_edge", "body", (0.075, 0.0, -0.045)),
+            ("cap_tip", "cap", (0.0, 0.0, 0.023)),
+        ],
+    ),
+    # Kitchen scoop, 0.1 kg: 16 cm handle and a 10 x 6 cm bowl.
+    "scoop": _spec(
+        "scoop",
+        "a scoop",
+        [
+            GeomSpec("handle", "capsule", (0.011, 0.075), (0.035, 0.0, 0.0), pitch_deg=90, mass=0.04, rgba=(0.2, 0.6, 0.3, 1)),
+            GeomSpec("bowl", "box", (0.05, 0.03, 0.012), (0.16, 0.0, -0.018), mass=0.05, rgba=STEEL),
+            GeomSpec("lip", "box", (0.004, 0.03, 0.02), (0.214, 0.0, -0.01), mass=0.01, rgba=STEEL),
+        ],
+        "handle",
+        [
+            ("bowl_front", "lip", (0.004, 0.0, -0.02)),
+            ("bowl_back", "bowl", (-0.05, 0.0, -0.012)),
+            ("handle_end", "handle", (0.0, 0.0, -0.086)),
+        ],
+    ),
+    # Shoe (EU 42-ish, 27 cm sole), 0.35 kg, held by the heel counter.
+    "shoe": _spec(
+        "shoe",
+        "a shoe",
+        [
+            GeomSpec("collar", "box", (0.018, 0.02, 0.03), (0.0, 0.0, -0.01), mass=0.04, rgba=(0.25, 0.2, 0.45, 1)),
+            GeomSpec("upper", "box", (0.1, 0.042, 0.03), (0.125, 0.0, -0.035), mass=0.15, rgba=(0.25, 0.2, 0.45, 1)),
+            GeomSpec("sole", "box", (0.135, 0.046, 0.012), (0.105, 0.0, -0.077), mass=0.16, rgba=RUBBER),
+        ],
+        "collar",
+        [
+            ("toe", "sole", (0.135, 0.0, -0.012)),
+            ("heel", "sole", (-0.135, 0.0, -0.012)),
+            ("sole_middle", "sole", (0.0, 0.0, -0.012)),
+        ],
+    ),
+    # Hardback book, 23 x 16 x 3 cm, 0.4 kg, held by a corner of its top edge.
+    "book": _spec(
+        "book",
+        "a book",
+        [
+            GeomSpec("block", "box", (0.08, 0.015, 0.115), (0.06, 0.0, -0.09), mass=0.4, rgba=(0.7, 0.15, 0.2, 1)),
+        ],
+        "block",
+        [
+            ("front_corner", "block", (0.08, 0.0, -0.115)),
+            ("back_corner", "block", (-0.08, 0.0, -0.115)),
+            ("bottom_middle", "block", (0.0, 0.0, -0.115)),
+        ],
+    ),
+}
+
+
+def strike_pitch(spec: ToolSpec, hit_index: int, margin: float = 0.008, radius: float = 0.02) -> float:
+    """Smallest tool pitch (radians, about the tool y axis) at which the candidate hitting point can be
+    brought down onto the target first.
+
+    Works in the tool's x-z silhouette plane (the y extent is the tool's thickness across the grip).
+    Preferred: the point is the lowest of the tool by `margin` metres, all points further than
+    `radius` from it in x-z being higher (an edge or a corner). Otherwise a pitch where nothing is
+    lower than it (a flat face: the overhanging rest of the face is over the target's top, not the
+    table). Raises ValueError if no pitch in [-70, 70] degrees does either."""
+    hit = spec.hit_point_positions()[hit_index][[0, 2]]
+    pts = spec.surface_samples()[:, [0, 2]]
+    pts = pts[np.linalg.norm(pts - hit, axis=1) > radius]
+    degrees = sorted(np.arange(-70.0, 70.5, 1.0), key=abs)
+    for tolerance in (margin, -1e-4):
+        for deg in degrees:
+            a = np.deg2rad(deg)
+            # height after rotating by `a` about y (a positive pitch lowers the +x end)
+            hit_z = -np.sin(a) * hit[0] + np.cos(a) * hit[1]
+            pts_z = -np.sin(a) * pts[:, 0] + np.cos(a) * pts[:, 1]
+            if hit_z + tolerance <= pts_z.min():
+                return float(a)
+    raise ValueError(f"hitting point {spec.hit_points[hit_index].name!r} of {spec.name} is never the lowest point")
