@@ -5,18 +5,21 @@ from __future__ import annotations
 
 import numpy as np
 
-from .toolhit import ToolHitEnv, _rot_error
+from .toolhit import SETTING_POSES, ToolHitEnv, _rot_error
+from .tools import strike_pitch
 
 
 class ScriptedStriker:
-    """Servo policy in ToolHit's action space. `aim` offsets the point brought onto the target
-    (tool frame, metres) and `target_offset` shifts the aim point on the table (world, metres),
-    so tests can strike with another part of the tool or miss on purpose."""
+    """Servo policy in ToolHit's action space. `use_hit_index` picks the candidate brought onto the
+    target and `target_offset` shifts the aim on the table (world, metres), so tests can strike
+    with another part of the tool or miss on purpose."""
 
-    def __init__(self, env: ToolHitEnv, aim: np.ndarray | None = None, target_offset=(0.0, 0.0),
+    def __init__(self, env: ToolHitEnv, use_hit_index: int | None = None, target_offset=(0.0, 0.0),
                  hover: float = 0.06, strike_speed: float = 0.4):
         self.env = env
-        self.aim = None if aim is None else np.asarray(aim, dtype=float)
+        # strike with this candidate (default: the designated one); another index strikes with the
+        # wrong part of the tool, which the env must not count
+        self.use_hit_index = env.hit_index if use_hit_index is None else int(use_hit_index)
         self.target_offset = np.array([*target_offset, 0.0])
         self.hover, self.strike_speed = hover, strike_speed
         self.phase = "tilt"
@@ -24,19 +27,15 @@ class ScriptedStriker:
         r_site = d.site_xmat[env.grip_site].reshape(3, 3).copy()
         finger_axis = r_site[:, 1]
         # tilting about the finger axis changes the tool pitch; the tool y axis is -finger axis
-        angle = -(env.strike_pitch() - self._current_pitch())
+        angle = -(strike_pitch(env.spec_tool, self.use_hit_index) - self._current_pitch())
         self.goal_rot = _axis_angle(finger_axis, angle) @ r_site
 
     def _current_pitch(self) -> float:
-        from .toolhit import SETTING_POSES
         return np.deg2rad(SETTING_POSES[self.env.setting]["grasp_pitch_deg"])
 
     def _aim_point(self) -> np.ndarray:
         env = self.env
-        if self.aim is None:
-            return env.hit_point_world()
-        d = env.data
-        return d.xpos[env.tool_body] + d.xmat[env.tool_body].reshape(3, 3) @ self.aim
+        return env.data.site_xpos[env.hit_sites[self.use_hit_index]].copy()
 
     def __call__(self) -> np.ndarray:
         env, d = self.env, self.env.data

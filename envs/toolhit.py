@@ -114,7 +114,9 @@ class ToolHitEnv(gym.Env):
         self.render_mode = render_mode
         self.height, self.width = observation_height, observation_width
         self.spec_tool = TOOL_SPECS[tool]
-        self._max_episode_steps = max_episode_steps or self.cfg["episode_length"]
+        # gym.make wraps the env in TimeLimit (max_episode_steps at registration, or gym.make's own);
+        # constructed directly, the env truncates itself only if given a limit
+        self._max_episode_steps = max_episode_steps
         self.task = f"{tool}_setting{setting}"
         self.task_description = (
             f"Strike the red target cube with the marked hitting point of the {self.spec_tool.description}."
@@ -277,7 +279,8 @@ class ToolHitEnv(gym.Env):
         )
         obs = self._get_obs()
         terminated = bool(success or dropped)
-        truncated = bool(self._steps >= self._max_episode_steps and not terminated)
+        limit = self._max_episode_steps
+        truncated = bool(limit is not None and self._steps >= limit and not terminated)
         return obs, float(success), terminated, truncated, self._info(success, dropped, wrong_contact)
 
     def render(self):

@@ -109,7 +109,7 @@ TOOL_SPECS: dict[str, ToolSpec] = {
     # 33 cm claw hammer, 0.45 kg, steel head perpendicular to a wooden handle; striking face down.
     "hammer": _spec(
         "hammer",
-        "a claw hammer",
+        "claw hammer",
         [
             GeomSpec("handle", "box", (0.145, 0.013, 0.016), (0.095, 0.0, 0.0), mass=0.14, rgba=WOOD),
             GeomSpec("head", "box", (0.016, 0.014, 0.045), (0.255, 0.0, -0.01), mass=0.22, rgba=STEEL),
@@ -125,7 +125,7 @@ TOOL_SPECS: dict[str, ToolSpec] = {
     # T-shaped object (the paper's "tobject"): a 20 cm stem ending in a 16 cm crossbar, 0.2 kg.
     "tobject": _spec(
         "tobject",
-        "a T-shaped object",
+        "T-shaped object",
         [
             GeomSpec("stem", "box", (0.1, 0.012, 0.012), (0.06, 0.0, 0.0), mass=0.08, rgba=(0.2, 0.45, 0.8, 1)),
             GeomSpec("bar", "box", (0.012, 0.012, 0.08), (0.172, 0.0, 0.0), mass=0.12, rgba=(0.2, 0.45, 0.8, 1)),
@@ -139,7 +139,7 @@ TOOL_SPECS: dict[str, ToolSpec] = {
     # Hand pickaxe, 0.5 kg: 32 cm handle, curved steel head with a pick (down) and an adze (up).
     "pickaxe": _spec(
         "pickaxe",
-        "a pickaxe",
+        "pickaxe",
         [
             GeomSpec("handle", "box", (0.16, 0.013, 0.016), (0.11, 0.0, 0.0), mass=0.2, rgba=WOOD),
             GeomSpec("pick", "box", (0.011, 0.011, 0.075), (0.272, 0.0, -0.062), pitch_deg=20, mass=0.15, rgba=STEEL),
@@ -154,7 +154,7 @@ TOOL_SPECS: dict[str, ToolSpec] = {
     # Mustard bottle (YCB 006, 19 x 9.5 x 6 cm) held across its 6 cm depth near its base, 0.4 kg.
     "mustard": _spec(
         "mustard",
-        "a mustard bottle",
+        "mustard bottle",
         [
             GeomSpec("body", "box", (0.075, 0.03, 0.045), (0.045, 0.0, 0.0), mass=0.36, rgba=(0.95, 0.8, 0.1, 1)),
             GeomSpec("shoulder", "box", (0.012, 0.022, 0.03), (0.132, 0.0, 0.008), mass=0.02, rgba=(0.95, 0.8, 0.1, 1)),
@@ -170,7 +170,7 @@ TOOL_SPECS: dict[str, ToolSpec] = {
     # Kitchen scoop, 0.1 kg: 16 cm handle and a 10 x 6 cm bowl.
     "scoop": _spec(
         "scoop",
-        "a scoop",
+        "scoop",
         [
             GeomSpec("handle", "capsule", (0.011, 0.075), (0.035, 0.0, 0.0), pitch_deg=90, mass=0.04, rgba=(0.2, 0.6, 0.3, 1)),
             GeomSpec("bowl", "box", (0.05, 0.03, 0.012), (0.16, 0.0, -0.018), mass=0.05, rgba=STEEL),
@@ -186,7 +186,7 @@ TOOL_SPECS: dict[str, ToolSpec] = {
     # Shoe (EU 42-ish, 27 cm sole), 0.35 kg, held by the heel counter.
     "shoe": _spec(
         "shoe",
-        "a shoe",
+        "shoe",
         [
             GeomSpec("collar", "box", (0.018, 0.02, 0.03), (0.0, 0.0, -0.01), mass=0.04, rgba=(0.25, 0.2, 0.45, 1)),
             GeomSpec("upper", "box", (0.1, 0.042, 0.03), (0.125, 0.0, -0.035), mass=0.15, rgba=(0.25, 0.2, 0.45, 1)),
@@ -202,7 +202,7 @@ TOOL_SPECS: dict[str, ToolSpec] = {
     # Hardback book, 23 x 16 x 3 cm, 0.4 kg, held by a corner of its top edge.
     "book": _spec(
         "book",
-        "a book",
+        "book",
         [
             GeomSpec("block", "box", (0.08, 0.015, 0.115), (0.06, 0.0, -0.09), mass=0.4, rgba=(0.7, 0.15, 0.2, 1)),
         ],

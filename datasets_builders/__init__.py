@@ -1,0 +1,1 @@
+"""ToolHit episodes -> LeRobotDataset v3 (installed as `forge_datasets`)."""

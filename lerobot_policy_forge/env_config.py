@@ -1,0 +1,100 @@
+"""`--env.type=toolhit`: ToolHit-v0 as a LeRobot EnvConfig.
+
+    lerobot-eval --policy.path=... --env.type=toolhit --env.tools='[scoop,shoe,book]' --env.settings='[1,2,3]'
+
+creates one task group per tool and one task per setting (task_id = the setting number), so
+eval_info.json's per_task / per_group / overall are the rows of the paper's Table 1.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import gymnasium as gym
+from lerobot.configs.types import FeatureType, PolicyFeature
+from lerobot.envs.configs import EnvConfig
+from lerobot.utils.constants import ACTION, OBS_IMAGES, OBS_STATE
+
+from gym_toolhit import ENV_ID, SETTINGS, TOOLS
+from gym_toolhit.toolhit import AGENT_POS_DIM, N_KEYPOINTS
+
+OBS_KEYPOINTS = "observation.keypoints"
+OBS_KEYPOINTS_VISIBLE = "observation.keypoints_visible"
+UNSEEN_TOOLS = ["scoop", "shoe", "book"]  # the paper's held-out tools (Sec. 4.1)
+
+
+@EnvConfig.register_subclass("toolhit")
+@dataclass
+class ToolHitEnvConfig(EnvConfig):
+    task: str | None = "ToolHit-v0"  # gym task name in the gym_toolhit namespace
+    fps: int = 20  # control frequency, Hz
+    episode_length: int = 200  # control steps per episode (10 s)
+    tools: list[str] = field(default_factory=lambda: list(UNSEEN_TOOLS))  # one task group each
+    settings: list[int] = field(default_factory=lambda: list(SETTINGS))  # one task each, 1..3
+    obs_type: str = "pixels_agent_pos"  # or "agent_pos" (no camera image)
+    observation_height: int = 128  # agentview image, pixels
+    observation_width: int = 128  # agentview image, pixels
+    render_mode: str = "rgb_array"
+    visual_meshes: bool = False  # render the Panda's full visual meshes (slower) instead of its collision meshes
+    features: dict[str, PolicyFeature] = field(default_factory=dict)
+    features_map: dict[str, str] = field(
+        default_factory=lambda: {
+            ACTION: ACTION,
+            "agent_pos": OBS_STATE,
+            "keypoints": OBS_KEYPOINTS,
+            "keypoints_visible": OBS_KEYPOINTS_VISIBLE,
+            "pixels/agentview": f"{OBS_IMAGES}.agentview",
+        }
+    )
+
+    def __post_init__(self):
+        bad_tools = [t for t in self.tools if t not in TOOLS]
+        if bad_tools or not self.tools:
+            raise ValueError(f"env.tools: unknown tool(s) {bad_tools or '[]'}; choose from {list(TOOLS)}")
+        bad_settings = [s for s in self.settings if s not in SETTINGS]
+        if bad_settings or not self.settings:
+            raise ValueError(f"env.settings: unknown setting(s) {bad_settings or '[]'}; choose from {list(SETTINGS)}")
+        if self.obs_type not in ("pixels_agent_pos", "agent_pos"):
+            raise ValueError(f"env.obs_type: {self.obs_type!r}; choose 'pixels_agent_pos' or 'agent_pos'")
+        if self.episode_length < 1:
+            raise ValueError(f"env.episode_length must be >= 1, got {self.episode_length}")
+        self.features = {
+            ACTION: PolicyFeature(type=FeatureType.ACTION, shape=(7,)),
+            "agent_pos": PolicyFeature(type=FeatureType.STATE, shape=(AGENT_POS_DIM,)),
+            "keypoints": PolicyFeature(type=FeatureType.STATE, shape=(N_KEYPOINTS, 2)),
+            "keypoints_visible": PolicyFeature(type=FeatureType.STATE, shape=(N_KEYPOINTS,)),
+        }
+        if "pixels" in self.obs_type:
+            self.features["pixels/agentview"] = PolicyFeature(
+                type=FeatureType.VISUAL, shape=(self.observation_height, self.observation_width, 3)
+            )
+
+    @property
+    def gym_kwargs(self) -> dict:
+        return {
+            "obs_type": self.obs_type,
+            "render_mode": self.render_mode,
+            "observation_height": self.observation_height,
+            "observation_width": self.observation_width,
+            "visual_meshes": self.visual_meshes,
+            "max_episode_steps": self.episode_length,  # consumed by gym.make (TimeLimit)
+        }
+
+    def create_envs(self, n_envs: int, use_async_envs: bool = False) -> dict[str, dict[int, gym.vector.VectorEnv]]:
+        """{tool: {setting: VectorEnv of n_envs}}, the paper's Table 1 layout."""
+        import gym_toolhit  # noqa: F401  (registers the id in spawned workers too)
+
+        env_cls = gym.vector.AsyncVectorEnv if (use_async_envs and n_envs > 1) else gym.vector.SyncVectorEnv
+        extra = {"context": "forkserver"} if env_cls is gym.vector.AsyncVectorEnv else {}
+        out: dict[str, dict[int, gym.vector.VectorEnv]] = {}
+        for tool in self.tools:
+            out[tool] = {}
+            for setting in self.settings:
+                fns = [
+                    (lambda t=tool, s=setting: gym.make(
+                        ENV_ID, disable_env_checker=self.disable_env_checker, tool=t, setting=s, **self.gym_kwargs
+                    ))
+                    for _ in range(n_envs)
+                ]
+                out[tool][setting] = env_cls(fns, autoreset_mode=gym.vector.AutoresetMode.SAME_STEP, **extra)
+        return out
