@@ -70,8 +70,10 @@ def run_strike(env: ToolHitEnv, max_steps: int = 200, **kwargs) -> dict:
     policy = ScriptedStriker(env, **kwargs)
     info: dict = {}
     frames = []
+    wrong_contact = False
     for _ in range(max_steps):
         obs, _, terminated, truncated, info = env.step(policy())
+        wrong_contact |= info["wrong_part_contact"]
         if "pixels" in obs:
             frames.append(obs["pixels"]["agentview"])
         if terminated or truncated:
@@ -79,4 +81,5 @@ def run_strike(env: ToolHitEnv, max_steps: int = 200, **kwargs) -> dict:
     info = dict(info)
     info["frames"] = frames
     info["phase"] = policy.phase
+    info["any_wrong_part_contact"] = wrong_contact
     return info

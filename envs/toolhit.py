@@ -269,6 +269,9 @@ class ToolHitEnv(gym.Env):
             wrong_contact |= w
             if success:
                 break
+        # positions, Jacobians and contacts of the state the next action sees (mj_step leaves them one
+        # physics step old)
+        mujoco.mj_forward(m, d)
         self._steps += 1
         gripped = self._tool_touches_fingers()
         self._no_grip_steps = 0 if gripped else self._no_grip_steps + 1
@@ -473,6 +476,7 @@ class ToolHitEnv(gym.Env):
         for key in ("qpos", "qvel", "act", "ctrl", "mocap_pos", "mocap_quat", "qacc_warmstart"):
             getattr(d, key)[:] = state[key]
         mujoco.mj_forward(self.model, d)
+        d.qacc_warmstart[:] = state["qacc_warmstart"]  # mj_forward rewrote it
         self.hit_index = state["hit_index"]
         self.tool_keypoints_local = state["tool_keypoints_local"]
         self._steps, self._no_grip_steps = state["steps"], state["no_grip_steps"]

@@ -1,0 +1,223 @@
+"""ToolHit-v0 over all 7 tools x 3 settings, in the way Gymnasium-Robotics tests its envs."""
+
+import pickle
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import gym_toolhit
+from gym_toolhit import ENV_ID, SETTINGS, TOOLS, ToolHitEnv
+from gym_toolhit.camera import farthest_point_sampling, project
+from gym_toolhit.scripted import run_strike
+from gym_toolhit.tools import TOOL_SPECS, strike_pitch
+
+VARIANTS = [(t, s) for t in TOOLS for s in SETTINGS]
+SMALL = dict(observation_height=64, observation_width=64)
+
+
+def assert_obs_equal(a, b):
+    np.testing.assert_array_equal(a["agent_pos"], b["agent_pos"])
+    np.testing.assert_array_equal(a["keypoints"], b["keypoints"])
+    np.testing.assert_array_equal(a["keypoints_visible"], b["keypoints_visible"])
+    if "pixels" in a:
+        np.testing.assert_array_equal(a["pixels"]["agentview"], b["pixels"]["agentview"])
+
+
+def rollout(env, seed, n=6):
+    obs, _ = env.reset(seed=seed)
+    env.action_space.seed(seed)
+    out = [obs]
+    for _ in range(n):
+        obs, *_ = env.step(env.action_space.sample())
+        out.append(obs)
+    return out
+
+
+@pytest.mark.parametrize("tool,setting", VARIANTS)
+def test_check_env_determinism_pickle_render(tool, setting):
+    env = gym.make(ENV_ID, tool=tool, setting=setting, disable_env_checker=True, **SMALL)
+    check_env(env.unwrapped, skip_render_check=False)
+
+    # two envs with the same seed give identical observations; re-seeding reproduces
+    other = gym.make(ENV_ID, tool=tool, setting=setting, disable_env_checker=True, **SMALL)
+    first, second = rollout(env, seed=3), rollout(other, seed=3)
+    for a, b in zip(first, second, strict=True):
+        assert_obs_equal(a, b)
+    for a, b in zip(rollout(env, seed=3), first, strict=True):
+        assert_obs_equal(a, b)
+
+    # a pickled env continues exactly like the original
+    clone = pickle.loads(pickle.dumps(env))
+    action = np.full(7, 0.3, dtype=np.float32)
+    for _ in range(3):
+        a, *_ = env.step(action)
+        b, *_ = clone.step(action)
+        assert_obs_equal(a, b)
+
+    frame = env.render()
+    assert frame.shape == (64, 64, 3) and frame.dtype == np.uint8 and frame.std() > 5
+    assert env.unwrapped.metadata["render_fps"] == 20
+    env.close(), other.close(), clone.close()
+
+
+@pytest.mark.parametrize("tool", TOOLS)
+def test_observation_contents(tool):
+    env = ToolHitEnv(tool=tool, setting=1)
+    obs, info = env.reset(seed=0)
+    assert obs["pixels"]["agentview"].shape == (128, 128, 3)
+    assert obs["agent_pos"].shape == (23,) and obs["keypoints"].shape == (7, 2)
+    assert obs["keypoints_visible"][1] == 1.0, "the target point is in view at reset"
+    assert obs["keypoints_visible"][2:].sum() == 5, "FPS keypoints are picked on the visible mask"
+    assert info["hit_point_name"] in [h.name for h in TOOL_SPECS[tool].hit_points]
+    assert "the " + TOOL_SPECS[tool].description in env.task_description
+    # the 5 tool keypoints lie on the tool's segmentation mask (paper: SAM2 mask + FPS), spread out
+    seg = env._render_segmentation()
+    mask = np.isin(seg[..., 0], env.tool_geoms) & (seg[..., 1] == mujoco.mjtObj.mjOBJ_GEOM)
+    px = obs["keypoints"][2:].astype(int)
+    assert mask[px[:, 1], px[:, 0]].all()
+    gaps = np.linalg.norm(px[:, None] - px[None], axis=-1)[np.triu_indices(5, 1)]
+    assert gaps.min() >= 2
+    env.close()
+
+
+def test_keypoints_track_the_tool_body():
+    env = ToolHitEnv(tool="hammer", setting=1, obs_type="agent_pos")
+    env.reset(seed=1)
+    local = env.tool_keypoints_local.copy()
+    for _ in range(10):
+        env.step(np.array([0.6, -0.4, 0.5, 0.2, 0.0, -0.3, 1.0], dtype=np.float32))
+    d = env.data
+    world = d.xpos[env.tool_body] + local @ d.xmat[env.tool_body].reshape(3, 3).T
+    np.testing.assert_allclose(env.keypoints_world()[2:], world, atol=1e-12)
+    px, _ = project(env.model, d, env.cam_id, world, env.height, env.width)
+    np.testing.assert_allclose(env._get_obs()["keypoints"][2:], px, atol=1e-4)
+
+
+def test_projection_lands_on_expected_pixels():
+    env = ToolHitEnv(tool="book", setting=1, observation_height=96, observation_width=128)
+    env.reset(seed=0)
+    m, d, cam = env.model, env.data, env.cam_id
+    # a point on the optical axis lands on the image centre; one offset along the camera's x axis
+    # by its depth * tan(half horizontal fov) lands on the right edge
+    axis = -d.cam_xmat[cam].reshape(3, 3)[:, 2]
+    right = d.cam_xmat[cam].reshape(3, 3)[:, 0]
+    p_centre = d.cam_xpos[cam] + 0.8 * axis
+    f = 0.5 * 96 / np.tan(np.deg2rad(m.cam_fovy[cam]) / 2)
+    p_edge = p_centre + right * 0.8 * (64 / f)
+    px, depth = project(m, d, cam, np.stack([p_centre, p_edge]), 96, 128)
+    np.testing.assert_allclose(px, [[64, 48], [128, 48]], atol=1e-9)
+    np.testing.assert_allclose(depth, [0.8, 0.8])
+    # the rendered target cube's top face is centred where the target keypoint projects
+    seg = env._render_segmentation()
+    ys, xs = np.nonzero((seg[..., 0] == env.target_geom) & (seg[..., 1] == mujoco.mjtObj.mjOBJ_GEOM))
+    corners = env.data.mocap_pos[env.target_mocap] + 0.025 * np.array(
+        [[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]
+    )
+    cpx, _ = project(m, d, cam, corners, 96, 128)
+    # every rendered cube pixel lies inside the projected cube's bounding box (1 px of rasterisation)
+    assert xs.min() + 0.5 >= cpx[:, 0].min() - 1 and xs.max() + 0.5 <= cpx[:, 0].max() + 1
+    assert ys.min() + 0.5 >= cpx[:, 1].min() - 1 and ys.max() + 0.5 <= cpx[:, 1].max() + 1
+    env.close()
+
+
+def test_farthest_point_sampling():
+    pts = np.array([[0, 0], [1, 0], [10, 0], [10, 10], [0, 10], [5, 5]], dtype=float)
+    idx = farthest_point_sampling(pts, seed=np.array([0.0, 0.0]), n=3)
+    assert idx[0] == 3  # farthest from the hitting point first
+    assert set(idx[1:]) == {2, 4}
+    with pytest.raises(ValueError, match="at least 9"):
+        farthest_point_sampling(pts, np.zeros(2), 9)
+
+
+@pytest.mark.parametrize("tool", TOOLS)
+def test_every_candidate_hitting_point_can_strike(tool):
+    spec = TOOL_SPECS[tool]
+    assert len(spec.hit_points) >= 2
+    for i in range(len(spec.hit_points)):
+        assert abs(strike_pitch(spec, i)) <= np.deg2rad(60)
+
+
+@pytest.mark.parametrize("tool,setting", VARIANTS)
+def test_scripted_strike_with_designated_point_succeeds(tool, setting):
+    env = ToolHitEnv(tool=tool, setting=setting, obs_type="agent_pos")
+    env.reset(seed=11)
+    info = run_strike(env)
+    assert info["is_success"] and not info["tool_dropped"]
+
+
+def _far_candidate(env):
+    pts = TOOL_SPECS[env.tool].hit_point_positions()
+    return int(np.argmax(np.linalg.norm(pts - pts[env.hit_index], axis=1)))
+
+
+@pytest.mark.parametrize("tool", TOOLS)
+def test_strike_with_another_part_or_a_miss_fails(tool):
+    env = ToolHitEnv(tool=tool, setting=1, obs_type="agent_pos")
+    env.reset(seed=5, options={"hit_index": 0})
+    info = run_strike(env, max_steps=80, use_hit_index=_far_candidate(env))
+    assert not info["is_success"]
+    assert info["any_wrong_part_contact"], "the other part did touch the target"
+
+    env.reset(seed=5, options={"hit_index": 0})
+    info = run_strike(env, max_steps=80, target_offset=(-0.1, 0.0))  # beside the cube, across the tool
+    assert not info["is_success"] and not info["any_wrong_part_contact"]
+
+
+def test_opening_the_gripper_drops_the_tool():
+    env = ToolHitEnv(tool="hammer", setting=1, obs_type="agent_pos")
+    env.reset(seed=0)
+    for _ in range(30):
+        _, reward, terminated, truncated, info = env.step(np.array([0, 0, 0, 0, 0, 0, -1.0], dtype=np.float32))
+        if terminated:
+            break
+    assert terminated and info["tool_dropped"] and not info["is_success"] and reward == 0.0
+
+
+def test_bad_inputs_give_clear_errors():
+    with pytest.raises(ValueError, match="unknown tool 'wrench'.*hammer, tobject, pickaxe, mustard, scoop, shoe, book"):
+        gym.make(ENV_ID, tool="wrench")
+    with pytest.raises(ValueError, match="unknown setting 4.*1, 2, 3"):
+        gym.make(ENV_ID, tool="book", setting=4)
+    env = ToolHitEnv(tool="book", setting=1, obs_type="agent_pos")
+    env.reset(seed=0)
+    qpos = env.data.qpos.copy()
+    with pytest.raises(ValueError, match="NaN or inf"):
+        env.step(np.array([np.nan, 0, 0, 0, 0, 0, 1.0]))
+    with pytest.raises(ValueError, match="NaN or inf"):
+        env.step(np.array([0, np.inf, 0, 0, 0, 0, 1.0]))
+    np.testing.assert_array_equal(env.data.qpos, qpos)  # nothing was integrated
+    with pytest.raises(ValueError, match=r"shape \(7,\)"):
+        env.step(np.zeros(6))
+
+
+def test_out_of_range_actions_are_clipped():
+    a, b = (ToolHitEnv(tool="scoop", setting=2, obs_type="agent_pos") for _ in range(2))
+    a.reset(seed=4), b.reset(seed=4)
+    big = np.array([5.0, -3.0, 2.0, 0.0, 9.0, 0.0, 4.0])
+    oa, *_ = a.step(big)
+    ob, *_ = b.step(np.clip(big, -1, 1))
+    assert_obs_equal(oa, ob)
+
+
+def test_reset_samples_target_and_hitting_point_from_the_seed():
+    env = ToolHitEnv(tool="book", setting=3, obs_type="agent_pos")
+    targets, hits = set(), set()
+    for seed in range(12):
+        _, info = env.reset(seed=seed)
+        targets.add(tuple(np.round(info["target_pos"], 4)))
+        hits.add(info["hit_index"])
+        x, y, _ = info["target_pos"]
+        assert 0.42 <= x <= 0.62 and -0.2 <= y <= 0.2
+    assert len(targets) == 12 and len(hits) == len(TOOL_SPECS["book"].hit_points)
+
+
+def test_registered_with_time_limit():
+    env = gym.make(ENV_ID, tool="shoe", setting=1, obs_type="agent_pos", max_episode_steps=3)
+    env.reset(seed=0)
+    for i in range(3):
+        *_, terminated, truncated, _ = env.step(np.zeros(7, dtype=np.float32) + [0, 0, 0, 0, 0, 0, 1])
+    assert truncated and not terminated
+    assert gym.spec(ENV_ID).max_episode_steps == gym_toolhit.default_config()["episode_length"]
