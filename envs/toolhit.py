@@ -166,6 +166,10 @@ class ToolHitEnv(gym.Env):
         self.table_geom = name2id(mujoco.mjtObj.mjOBJ_GEOM, "table")
         self.pad_geoms = np.array([name2id(mujoco.mjtObj.mjOBJ_GEOM, n) for n in ("left_pad", "right_pad")])
         self.tool_geoms = np.flatnonzero(m.geom_bodyid == self.tool_body)
+        # geom id -> flag lookups, so a contact check is one fancy-index per physics chunk
+        self._is_tool_geom = m.geom_bodyid == self.tool_body
+        self._is_pad_geom = np.isin(np.arange(m.ngeom), self.pad_geoms)
+        self._keypoint_owner = np.array([self.tool_body, self.target_body] + [self.tool_body] * N_TOOL_KEYPOINTS)
         self.hit_sites = np.array(
             [name2id(mujoco.mjtObj.mjOBJ_SITE, f"hit_{i}") for i in range(len(self.spec_tool.hit_points))]
         )
@@ -304,11 +308,9 @@ class ToolHitEnv(gym.Env):
         jac_p, jac_r = np.zeros((3, m.nv)), np.zeros((3, m.nv))
         mujoco.mj_jacSite(m, d, jac_p, jac_r, self.grip_site)
         j = np.vstack([jac_p, jac_r])[:, self.arm_dofadr]
-        lam2 = cfg["ik_damping"] ** 2
-        jjt = j @ j.T + lam2 * np.eye(6)
-        dq = j.T @ np.linalg.solve(jjt, np.concatenate([dpos, drot]))
+        j_pinv = j.T @ np.linalg.inv(j @ j.T + cfg["ik_damping"] ** 2 * np.eye(6))  # damped least squares
         q = d.qpos[self.arm_qadr]
-        j_pinv = j.T @ np.linalg.solve(jjt, np.eye(6))
+        dq = j_pinv @ np.concatenate([dpos, drot])
         dq += (np.eye(7) - j_pinv @ j) @ (cfg["ik_nullspace_gain"] * (self._start_q - q))
         d.ctrl[:7] = np.clip(q + dq, self.arm_range[:, 0], self.arm_range[:, 1])
         # gripper: +1 closes (finger target 0 m), -1 opens (0.04 m per finger)
@@ -321,9 +323,8 @@ class ToolHitEnv(gym.Env):
         if d.ncon == 0:
             return False, False
         geoms = d.contact.geom[: d.ncon]
-        with_target = (geoms == self.target_geom).any(axis=1)
-        by_tool = np.isin(geoms, self.tool_geoms).any(axis=1)
-        idx = np.flatnonzero(with_target & by_tool)
+        tool = self._is_tool_geom[geoms]
+        idx = np.flatnonzero((tool[:, 0] & (geoms[:, 1] == self.target_geom)) | (tool[:, 1] & (geoms[:, 0] == self.target_geom)))
         if len(idx) == 0:
             return False, False
         near = np.linalg.norm(d.contact.pos[idx] - hit_pos, axis=1) <= self.cfg["success_radius"]
@@ -335,9 +336,8 @@ class ToolHitEnv(gym.Env):
         if d.ncon == 0:
             return False
         geoms = d.contact.geom[: d.ncon]
-        pads = np.isin(geoms, self.pad_geoms).any(axis=1)
-        tool = np.isin(geoms, self.tool_geoms).any(axis=1)
-        return bool((pads & tool).any())
+        pad, tool = self._is_pad_geom[geoms], self._is_tool_geom[geoms]
+        return bool(((pad[:, 0] & tool[:, 1]) | (pad[:, 1] & tool[:, 0])).any())
 
     # ------------------------------------------------------------------ keypoints
     def _tool_keypoints_from_mask(self) -> None:
@@ -379,18 +379,19 @@ class ToolHitEnv(gym.Env):
         pts = self.keypoints_world()
         px, depth = project(m, d, self.cam_id, pts, self.height, self.width)
         inside = (depth > 0) & (px[:, 0] >= 0) & (px[:, 0] < self.width) & (px[:, 1] >= 0) & (px[:, 1] < self.height)
-        visible = np.zeros(N_KEYPOINTS, dtype=np.float32)
         cam = d.cam_xpos[self.cam_id]
-        owner = [self.tool_body, self.target_body] + [self.tool_body] * N_TOOL_KEYPOINTS
-        geomid = np.zeros(1, dtype=np.int32)
-        for k in np.flatnonzero(inside):
-            vec = pts[k] - cam
-            dist_pt = np.linalg.norm(vec)
-            dist = mujoco.mj_ray(m, d, cam, vec / dist_pt, self._ray_groups, 1, -1, geomid)
-            # not occluded: nothing hit before the point, or the first hit is the point's own body
-            # within the tool's thickness (points on the far face of a 3 cm book are still drawn)
-            own = dist >= 0 and m.geom_bodyid[geomid[0]] == owner[k] and dist >= dist_pt - 0.035
-            visible[k] = float(dist < 0 or dist >= dist_pt - 0.005 or own)
+        vec = pts - cam
+        dist_pt = np.linalg.norm(vec, axis=1)
+        geomid = np.full(N_KEYPOINTS, -1, dtype=np.int32)
+        dist = np.full(N_KEYPOINTS, -1.0)
+        mujoco.mj_multiRay(m, d, cam, (vec / dist_pt[:, None]).ravel(), self._ray_groups, 1, -1, geomid, dist,
+                           None, N_KEYPOINTS, 10.0)
+        hit_body = np.where(geomid >= 0, m.geom_bodyid[np.maximum(geomid, 0)], -1)
+        # not occluded: nothing hit before the point, or the first hit is the point's own body within
+        # the tool's thickness (points on the far face of a 3 cm book still count as visible)
+        clear = (dist < 0) | (dist >= dist_pt - 0.005)
+        own = (hit_body == self._keypoint_owner) & (dist >= dist_pt - 0.035)
+        visible = (inside & (clear | own)).astype(np.float32)
         return px.astype(np.float32), visible
 
     # ------------------------------------------------------------------ observation
