@@ -86,7 +86,9 @@ class ToolSpec:
     @property
     def grip_half_width(self) -> float:
         """Half the grasp region's width across the fingers, metres."""
-        return float(self.geom(self.grasp_geom).size[1])
+        g = self.geom(self.grasp_geom)
+        # a box's y half-size; a capsule's or cylinder's radius (their axis lies in the x-z plane)
+        return float(g.size[1] if g.type == "box" else g.size[0])
 
     def hit_point_positions(self) -> np.ndarray:
         """Candidate hitting points in the tool frame: (N, 3) metres."""

@@ -221,3 +221,15 @@ def test_registered_with_time_limit():
         *_, terminated, truncated, _ = env.step(np.zeros(7, dtype=np.float32) + [0, 0, 0, 0, 0, 0, 1])
     assert truncated and not terminated
     assert gym.spec(ENV_ID).max_episode_steps == gym_toolhit.default_config()["episode_length"]
+
+
+@pytest.mark.parametrize("tool", TOOLS)
+def test_tool_specs_fit_the_panda_hand(tool):
+    spec = TOOL_SPECS[tool]
+    assert 0.005 < spec.grip_half_width <= 0.04, "the Franka hand opens 8 cm"
+    assert 0.05 <= spec.mass <= 0.6
+    env = ToolHitEnv(tool=tool, setting=1, obs_type="agent_pos")
+    env.reset(seed=0)
+    fingers = env.data.qpos[env.finger_qadr]
+    np.testing.assert_allclose(fingers, spec.grip_half_width, atol=0.004)  # squeezing the grasp region
+    assert env._tool_touches_fingers()
