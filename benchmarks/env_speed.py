@@ -2,8 +2,9 @@
 
     python benchmarks/env_speed.py [--tool hammer] [--steps 400] [--size 128] [--out benchmarks/results/env_speed.json]
 
-Raw mj_step runs the same compiled model for the same 25 physics steps per control step, with
-constant controls, so the ratio is what the env adds (IK, contact checks, keypoints, observation).
+Raw mj_step runs the same compiled model for the same 25 physics steps per control step, from the
+very states the env stepped from and with the joint targets its IK chose, so the ratio is what the
+env adds (IK, contact checks, keypoints, observation) to the same physics.
 """
 
 from __future__ import annotations
@@ -30,12 +31,17 @@ def env_rate(env: ToolHitEnv, steps: int, seed: int = 0, record: list | None = N
     actions = rng.uniform(-1, 1, size=(steps, 7)).astype(np.float32)
     actions[:, 6] = 1.0  # keep the tool in the hand
     elapsed = 0.0  # step time only; resets (segmentation render + grasp settling) are timed apart
+    spec = mujoco.mjtState.mjSTATE_INTEGRATION | mujoco.mjtState.mjSTATE_WARMSTART
+    state = np.empty(mujoco.mj_stateSize(env.model, spec))
     for a in actions:
+        if record is not None:
+            mujoco.mj_getState(env.model, env.data, state, spec)
         t = time.perf_counter()
         _, _, terminated, truncated, _ = env.step(a)
         elapsed += time.perf_counter() - t
         if record is not None:
-            record.append(env.data.ctrl.copy())
+            # the physics state the step started from, with the joint targets the env's IK chose
+            record.append((state.copy(), env.data.ctrl.copy()))
         if terminated or truncated:
             seed += 1
             env.reset(seed=seed)
@@ -49,16 +55,19 @@ def reset_rate(env: ToolHitEnv, n: int) -> float:
     return n / (time.perf_counter() - t)
 
 
-def raw_rate(env: ToolHitEnv, controls: list[np.ndarray]) -> float:
-    """mj_step alone on the same model from the same start, replaying the env's joint targets."""
+def raw_rate(env: ToolHitEnv, recorded: list[tuple[np.ndarray, np.ndarray]]) -> float:
+    """mj_step alone on the same model, from exactly the states the env stepped from, with the joint
+    targets its IK chose: the same physics (contacts, solver work), without the env around it."""
     m, d = env.model, mujoco.MjData(env.model)
-    env.reset(seed=0)
-    mujoco.mj_copyData(d, m, env.data)
-    t = time.perf_counter()
-    for ctrl in controls:
+    spec = mujoco.mjtState.mjSTATE_INTEGRATION | mujoco.mjtState.mjSTATE_WARMSTART
+    elapsed = 0.0
+    for state, ctrl in recorded:
+        mujoco.mj_setState(m, d, state, spec)
         d.ctrl[:] = ctrl
+        t = time.perf_counter()
         mujoco.mj_step(m, d, env._n_substeps)
-    return len(controls) / (time.perf_counter() - t)
+        elapsed += time.perf_counter() - t
+    return len(recorded) / elapsed
 
 
 def render_rate(env: ToolHitEnv, frames: int) -> float:
@@ -81,7 +90,7 @@ def main() -> None:
     cam = ToolHitEnv(tool=args.tool, observation_height=args.size, observation_width=args.size)
     full = ToolHitEnv(tool=args.tool, observation_height=args.size, observation_width=args.size, visual_meshes=True)
     env_rate(no_cam, 20), env_rate(cam, 20), render_rate(full, 5)  # warm-up (GL context, caches)
-    controls: list[np.ndarray] = []
+    controls: list[tuple[np.ndarray, np.ndarray]] = []
     no_cam_rate = env_rate(no_cam, args.steps, record=controls)
     res = {
         "tool": args.tool,

@@ -47,6 +47,7 @@ def default_config() -> dict[str, Any]:
         "ik_nullspace_gain": 0.2,  # pull towards the setting's start posture in the Jacobian null space
         "success_radius": 0.03,  # m, contact must lie this close to the designated hitting point
         "strike_speed": 0.05,  # m/s, the hitting point must move down at least this fast at contact
+        "top_face_tolerance": 0.005,  # m, the contact must lie this close to the cube's top face
         "drop_steps": 3,  # control steps without finger contact before the tool counts as dropped
         "substep_checks": 5,  # contact checks per control step (every 5 physics steps)
         "start_clearance": 0.12,  # m, lowest tool point above the table at reset
@@ -327,8 +328,11 @@ class ToolHitEnv(gym.Env):
         idx = np.flatnonzero((tool[:, 0] & (geoms[:, 1] == self.target_geom)) | (tool[:, 1] & (geoms[:, 0] == self.target_geom)))
         if len(idx) == 0:
             return False, False
-        near = np.linalg.norm(d.contact.pos[idx] - hit_pos, axis=1) <= self.cfg["success_radius"]
-        valid = bool(near.any() and down_speed >= self.cfg["strike_speed"])
+        pos = d.contact.pos[idx]
+        near = np.linalg.norm(pos - hit_pos, axis=1) <= self.cfg["success_radius"]
+        # a downward strike lands on the cube's top face, not on a side
+        top = pos[:, 2] >= 2 * self.cfg["target_half_size"] - self.cfg["top_face_tolerance"]
+        valid = bool((near & top).any() and down_speed >= self.cfg["strike_speed"])
         return valid, bool((~near).any())
 
     def _tool_touches_fingers(self) -> bool:
