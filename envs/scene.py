@@ -76,6 +76,9 @@ def build_spec(tool: ToolSpec) -> mujoco.MjSpec:
         # positions are filled in by the env from ToolSpec.hit_point_positions (tool frame)
         body.add_site(name=f"hit_{i}", pos=list(map(float, tool.hit_point_positions()[i])), size=[0.004, 0, 0],
                       group=5, rgba=[0, 0.4, 1, 1])
+        # world position of each candidate, so batched rollouts (mujoco.rollout) report it per step
+        spec.add_sensor(name=f"hit_{i}_pos", type=mujoco.mjtSensor.mjSENS_FRAMEPOS,
+                        objtype=mujoco.mjtObj.mjOBJ_SITE, objname=f"hit_{i}")
     return spec
 
 
