@@ -80,6 +80,14 @@ REWARDS: dict[int, dict[str, Term]] = {
 }
 CONTACT_REWARD = 150.0  # r_contact, on valid downward contact (all stages)
 
+# Not in Tab. 6 (which lists the *main* terms): the hover-height shaping r_z alone is too flat far from
+# the hover height to hold it against the xy terms' sampling noise, so stages 2-3 also reward progress
+# towards it, in the same min(delta, clip) form as the table's progress terms.
+ADDED_REWARDS: dict[int, dict[str, Term]] = {
+    2: {"r_z_prog": Term("delta_e_z", 60.0, clip=0.02)},
+    3: {"r_z_prog": Term("delta_e_z", 60.0, clip=0.018)},
+}
+
 
 @dataclass
 class MPPIConfig:
@@ -95,7 +103,8 @@ class MPPIConfig:
     stage3_z: float = 0.02
     stage4_xy: float = 0.008  # m; stage 3 -> 4 (strike) when d_xy is below this
     back_to_3_xy: float = 0.025  # m; stage 4 falls back to 3 if the point drifts this far
-    rot_gain: float = 1.0  # servo: fraction of the orientation error commanded per step
+    rot_gain: float = 0.25  # servo: fraction of the orientation error commanded per step (gentle: a fast
+    # swing shakes light tools out of the fingers)
     max_steps: int = 160  # control steps before the attempt counts as a failure
     nthread: int = 2
     stages: dict = field(default_factory=lambda: REWARDS)
@@ -112,7 +121,7 @@ class MPPIPlanner:
         self._pool = rollout.Rollout(nthread=self.cfg.nthread)
         self._state_spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
         self._sub = env._n_substeps
-        self.stages = {k: dict(v) for k, v in self.cfg.stages.items()}
+        self.stages = {k: {**v, **ADDED_REWARDS.get(k, {})} for k, v in self.cfg.stages.items()}
         self.stages[1]["r_lift"] = Term("z_lift", REWARDS[1]["r_lift"].weight, clip=self.cfg.lift_height)
 
     def close(self) -> None:
@@ -153,6 +162,7 @@ class MPPIPlanner:
             "delta_d_x": pdx - dx, "delta_d_y": pdy - dy, "delta_d_xy": pdxy - dxy,
             "z_lift": hit[..., 2] - self.z0, "delta_z_lift": hit[..., 2] - prev[..., 2],
             "e_z": np.abs(hit[..., 2] - hover), "neg_delta_z_head": prev[..., 2] - hit[..., 2],
+            "delta_e_z": np.abs(prev[..., 2] - hover) - np.abs(hit[..., 2] - hover),
             "contact": (dxy <= self.env.cfg["success_radius"] * 0.5) & (hit[..., 2] <= t[2] + 0.004)
             & (prev[..., 2] - hit[..., 2] > 0.0),
         }

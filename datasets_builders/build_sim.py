@@ -1,0 +1,362 @@
+"""forge-build-sim: MPPI demonstrations of ToolHit-v0 -> one LeRobotDataset v3.
+
+    forge-build-sim --tools all --settings 1,2,3 --episodes 30 --root DIR --repo-id USER/toolhit
+
+The paper's simulation data (Appx. A.2, Tab. 5): for every tool and setting, `--episodes` successful
+MPPI demonstrations, each with its own random target cube and hitting point (from its seed).
+
+Two phases, both resumable:
+1. plan: every MPPI attempt (seed, success, actions) is written atomically to `DIR.build/` as soon as
+   it ends; a killed run loses at most the attempt in flight, and a rerun continues from the next
+   seed. Only successful attempts are kept; each tool/setting gets at most
+   `--max-attempts-factor x --episodes` attempts, then the build stops with a clear message.
+2. assemble: the kept episodes are replayed from their seeds (the env is deterministic) with the
+   camera on, and written by LeRobot's own writer into `DIR.tmp/`, which is renamed to `DIR` only
+   once finalized: `DIR` is either absent or a complete dataset.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import sys
+import time
+import zlib
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from gym_toolhit import SETTINGS, TOOLS, ToolHitEnv
+from gym_toolhit.toolhit import AGENT_POS_DIM, N_KEYPOINTS
+
+from .mppi import MPPIConfig, MPPIPlanner, plan_episode
+
+HORIZON = 8  # H: future keypoint frames per sample (FORGE System 2's prediction window)
+SEEN_TOOLS = ("hammer", "tobject", "pickaxe", "mustard")  # stage-2 (action) training tools, Sec. 4.1
+BUILD_FORMAT = 1
+PAPER_URL = "https://chuhaozhou99.github.io/FORGE/"
+
+
+class BuildError(RuntimeError):
+    """A problem with the inputs or the output folders; the message says what to do."""
+
+
+def features(image_size: int) -> dict:
+    return {
+        "observation.images.agentview": {
+            "dtype": "video", "shape": (image_size, image_size, 3), "names": ["height", "width", "channels"],
+        },
+        "observation.state": {"dtype": "float32", "shape": (AGENT_POS_DIM,), "names": None},
+        "observation.keypoints": {"dtype": "float32", "shape": (N_KEYPOINTS, 2), "names": ["keypoint", "xy"]},
+        "observation.keypoints_visible": {"dtype": "float32", "shape": (N_KEYPOINTS,), "names": None},
+        "observation.keypoints_future": {
+            "dtype": "float32", "shape": (HORIZON, N_KEYPOINTS, 2), "names": ["step", "keypoint", "xy"],
+        },
+        "observation.keypoints_future_is_pad": {"dtype": "bool", "shape": (HORIZON,), "names": None},
+        "action": {"dtype": "float32", "shape": (7,), "names": ["dx", "dy", "dz", "rx", "ry", "rz", "gripper"]},
+        "tool_index": {"dtype": "int64", "shape": (1,), "names": None},  # index into TOOLS
+        "setting": {"dtype": "int64", "shape": (1,), "names": None},
+        "hit_index": {"dtype": "int64", "shape": (1,), "names": None},  # candidate hitting point of the tool
+        "target_pos": {"dtype": "float32", "shape": (3,), "names": ["x", "y", "z"]},  # cube centre, m
+    }
+
+
+def future_keypoints(keypoints: np.ndarray, horizon: int = HORIZON) -> tuple[np.ndarray, np.ndarray]:
+    """keypoints (T, K, 2) -> future (T, H, K, 2) with future[t, h] = keypoints[t + 1 + h], and the pad
+    mask (T, H): past the episode's end the last frame is repeated and marked as padding."""
+    t_len = len(keypoints)
+    idx = np.arange(t_len)[:, None] + 1 + np.arange(horizon)[None]
+    return keypoints[np.minimum(idx, t_len - 1)], idx >= t_len
+
+
+def group_seed(tool: str, setting: int, attempt: int) -> int:
+    """Deterministic, distinct seeds per tool, setting and attempt."""
+    return (zlib.crc32(f"{tool}/{setting}".encode()) % 10_000) * 100_000 + attempt
+
+
+def _write_json_atomic(path: Path, obj) -> None:
+    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
+    tmp.write_text(json.dumps(obj))
+    os.replace(tmp, path)
+
+
+def _read_attempts(group_dir: Path) -> list[dict]:
+    out = []
+    for p in sorted(group_dir.glob("attempt_*.json")):
+        try:
+            out.append(json.loads(p.read_text()))
+        except (OSError, json.JSONDecodeError) as e:
+            raise BuildError(f"corrupted attempt file {p} ({e}); delete it and rerun to redo that attempt") from e
+    return sorted(out, key=lambda a: a["attempt"])
+
+
+class SimBuilder:
+    def __init__(self, tools, settings, episodes, root, repo_id, image_size=128, max_attempts_factor=3,
+                 mppi: MPPIConfig | None = None):
+        self.tools, self.settings, self.episodes = list(tools), list(settings), int(episodes)
+        self.root = Path(root)
+        self.work = self.root.with_name(self.root.name + ".build")
+        self.tmp = self.root.with_name(self.root.name + ".tmp")
+        self.repo_id, self.image_size = repo_id, int(image_size)
+        self.max_attempts = max(1, int(max_attempts_factor * self.episodes))
+        self.mppi = mppi or MPPIConfig()
+        self.manifest = {
+            "format": BUILD_FORMAT, "repo_id": repo_id, "tools": self.tools, "settings": self.settings,
+            "episodes": self.episodes, "image_size": self.image_size,
+            "mppi": {k: v for k, v in asdict(self.mppi).items() if k not in ("stages", "nthread")},
+        }
+
+    # ------------------------------------------------------------------ checks
+    def check_outputs(self) -> bool:
+        """True if the dataset is already complete; raises BuildError on conflicting outputs."""
+        manifest_path = self.work / "manifest.json"
+        if manifest_path.exists():
+            try:
+                old = json.loads(manifest_path.read_text())
+            except json.JSONDecodeError as e:
+                raise BuildError(f"{manifest_path} is corrupted; delete {self.work} to start over") from e
+            diff = sorted(k for k in self.manifest if old.get(k) != self.manifest[k])
+            if diff:
+                raise BuildError(
+                    f"{self.work} holds a build with other {', '.join(diff)} "
+                    f"({', '.join(f'{k}={old.get(k)}' for k in diff)}); rerun with the same arguments, "
+                    f"or choose a new --root"
+                )
+        if self.root.exists():
+            done = manifest_path.exists() and json.loads(manifest_path.read_text()).get("complete")
+            if not done:
+                raise BuildError(
+                    f"--root {self.root} exists and is not a finished forge-build-sim dataset; choose a new "
+                    f"--root or delete it"
+                )
+            if not (self.root / "meta" / "info.json").exists():
+                raise BuildError(f"{self.root} is marked complete but has no meta/info.json; delete it and {self.work} and rebuild")
+            return True
+        return False
+
+    # ------------------------------------------------------------------ phase 1: plan
+    def plan(self) -> dict[tuple[str, int], dict]:
+        self.work.mkdir(parents=True, exist_ok=True)
+        mp = self.work / "manifest.json"
+        if not mp.exists():
+            _write_json_atomic(mp, {**self.manifest, "complete": False})
+        stats = {}
+        for tool in self.tools:
+            for setting in self.settings:
+                stats[(tool, setting)] = self._plan_group(tool, setting)
+        return stats
+
+    def _plan_group(self, tool: str, setting: int) -> dict:
+        gdir = self.work / f"{tool}_s{setting}"
+        gdir.mkdir(exist_ok=True)
+        for stale in gdir.glob("*.tmp*"):
+            stale.unlink()  # an attempt killed while being written
+        attempts = _read_attempts(gdir)
+        kept = sum(a["success"] for a in attempts)
+        bar = tqdm(total=self.episodes, initial=min(kept, self.episodes), desc=f"{tool} setting {setting}", unit="demo")
+        env = planner = None
+        try:
+            while kept < self.episodes:
+                n = len(attempts)
+                if n >= self.max_attempts:
+                    raise BuildError(
+                        f"{tool} setting {setting}: only {kept}/{self.episodes} successful MPPI demos after {n} "
+                        f"attempts ({kept / max(n, 1):.0%} success); raise --max-attempts-factor or tune the "
+                        f"--mppi-* options"
+                    )
+                if env is None:
+                    env = ToolHitEnv(tool=tool, setting=setting, obs_type="agent_pos")
+                    planner = MPPIPlanner(env, self.mppi)
+                t = time.perf_counter()
+                rec = plan_episode(env, group_seed(tool, setting, n), planner=planner)
+                rec.update(attempt=n, seconds=time.perf_counter() - t)
+                _write_json_atomic(gdir / f"attempt_{n:05d}.json", rec)
+                attempts.append(rec)
+                kept += rec["success"]
+                bar.update(int(rec["success"]))
+                bar.set_postfix(attempts=n + 1, success=f"{kept / (n + 1):.0%}")
+        finally:
+            bar.close()
+            if planner is not None:
+                planner.close()
+            if env is not None:
+                env.close()
+        return {"attempts": len(attempts), "kept": kept, "success_rate": kept / max(len(attempts), 1),
+                "seconds": sum(a.get("seconds", 0.0) for a in attempts)}
+
+    def accepted(self, tool: str, setting: int) -> list[dict]:
+        attempts = _read_attempts(self.work / f"{tool}_s{setting}")
+        return [a for a in attempts if a["success"]][: self.episodes]
+
+    # ------------------------------------------------------------------ phase 2: assemble
+    def assemble(self) -> None:
+        from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+        if self.tmp.exists():
+            shutil.rmtree(self.tmp)  # a killed assembly: redo it from the kept attempts
+        ds = LeRobotDataset.create(repo_id=self.repo_id, fps=20, features=features(self.image_size),
+                                   root=self.tmp, robot_type="panda", use_videos=True)
+        episodes_meta, ranges = [], {}
+        try:
+            for tool in self.tools:
+                start = len(episodes_meta)
+                for setting in self.settings:
+                    env = ToolHitEnv(tool=tool, setting=setting, observation_height=self.image_size,
+                                     observation_width=self.image_size)
+                    for rec in tqdm(self.accepted(tool, setting), desc=f"write {tool} s{setting}", unit="ep"):
+                        self._write_episode(ds, env, rec)
+                        episodes_meta.append({k: rec[k] for k in ("tool", "setting", "seed", "hit_index",
+                                                                  "hit_point_name", "target_pos")}
+                                             | {"episode_index": len(episodes_meta), "length": len(rec["actions"])})
+                    env.close()
+                ranges[tool] = [start, len(episodes_meta)]
+        finally:
+            ds.finalize()
+        meta = self.tmp / "meta"
+        seen = [i for t in SEEN_TOOLS if t in ranges for i in range(*ranges[t])]
+        (meta / "toolhit_episodes.jsonl").write_text("".join(json.dumps(e) + "\n" for e in episodes_meta))
+        (meta / "toolhit_splits.json").write_text(json.dumps({
+            "episode_ranges_per_tool": ranges,
+            "stage1_keypoints_all_tools": list(range(len(episodes_meta))),
+            "stage2_actions_seen_tools": seen,
+            "seen_tools": [t for t in SEEN_TOOLS if t in ranges],
+        }, indent=1))
+        os.replace(self.tmp, self.root)
+        _write_json_atomic(self.work / "manifest.json", {**self.manifest, "complete": True})
+
+    def _write_episode(self, ds, env: ToolHitEnv, rec: dict) -> None:
+        obs, _ = env.reset(seed=rec["seed"])
+        frames, info = [], {}
+        for action in rec["actions"]:
+            frames.append((obs, np.asarray(action, dtype=np.float32)))
+            obs, _, terminated, _, info = env.step(np.asarray(action, dtype=np.float32))
+            if terminated:
+                break
+        if not info.get("is_success") or len(frames) != len(rec["actions"]):
+            raise BuildError(f"replaying {rec['tool']} setting {rec['setting']} seed {rec['seed']} did not reproduce "
+                             f"the MPPI episode; delete {self.work} (MuJoCo version changed?) and rebuild")
+        kps = np.stack([o["keypoints"] for o, _ in frames])
+        future, pad = future_keypoints(kps)
+        tool_index = TOOLS.index(rec["tool"])
+        for t, (o, action) in enumerate(frames):
+            ds.add_frame({
+                "observation.images.agentview": o["pixels"]["agentview"],
+                "observation.state": o["agent_pos"],
+                "observation.keypoints": o["keypoints"],
+                "observation.keypoints_visible": o["keypoints_visible"],
+                "observation.keypoints_future": future[t],
+                "observation.keypoints_future_is_pad": pad[t],
+                "action": action,
+                "tool_index": np.array([tool_index]),
+                "setting": np.array([rec["setting"]]),
+                "hit_index": np.array([rec["hit_index"]]),
+                "target_pos": np.asarray(rec["target_pos"], dtype=np.float32),
+                "task": env.task_description,
+            })
+        ds.save_episode()
+
+    # ------------------------------------------------------------------ hub
+    def push_to_hub(self, private: bool = False) -> None:
+        from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+        ds = LeRobotDataset(self.repo_id, root=self.root)
+        ds.push_to_hub(tags=["forge", "toolhit", "tool-use", "keypoints", "mujoco", "mppi"], license="apache-2.0",
+                       private=private, **dataset_card_kwargs(self))
+
+
+def dataset_card_kwargs(builder: SimBuilder) -> dict:
+    splits = json.loads((builder.root / "meta" / "toolhit_splits.json").read_text())
+    description = (
+        "ToolHit: the simulated hitting benchmark of FORGE (Functional Reasoning and Grounded Execution). "
+        "A Franka Panda holds one of seven tools (hammer, tobject, pickaxe, mustard, scoop, shoe, book) and "
+        "strikes a red target cube with a designated hitting point; every episode has its own random target "
+        "position and hitting point. Demonstrations were generated by a four-stage MPPI planner in MuJoCo "
+        "(ToolHit-v0, package lerobot_policy_forge) and only successful ones are kept.\n\n"
+        "Features: `observation.images.agentview` (video), `observation.state` (joint pos/vel, grip pose, "
+        "fingers), `observation.keypoints` (7, 2) pixels [hitting point, target point, 5 tool keypoints from "
+        "mask + farthest point sampling], `observation.keypoints_visible`, `observation.keypoints_future` "
+        f"(8, 7, 2): the next 8 keypoint frames, with `observation.keypoints_future_is_pad`; `action` (7): "
+        "end-effector delta position, delta rotation (axis-angle) and gripper in [-1, 1] at 20 Hz; per frame "
+        "`tool_index`, `setting`, `hit_index`, `target_pos`.\n\n"
+        f"Split (meta/toolhit_splits.json): stage 1 (keypoints, action-free) uses all episodes; stage 2 "
+        f"(actions) uses the seen tools {splits['seen_tools']}, episode ranges {splits['episode_ranges_per_tool']}."
+    )
+    return {
+        "dataset_description": description,
+        "paper": "FORGE: Towards Functional Tool-Use Generalization via Keypoint Trajectory Reasoning",
+        "url": PAPER_URL,
+        "citation_bibtex": "@article{zhou2026forge,\n  title={FORGE: Towards Functional Tool-Use Generalization via "
+                           "Keypoint Trajectory Reasoning},\n  author={Zhou, Chuhao and others}\n}",
+    }
+
+
+def _parse_list(text: str, valid, kind: str, cast=str) -> list:
+    if text == "all":
+        return list(valid)
+    try:
+        items = [cast(x.strip()) for x in text.split(",") if x.strip()]
+    except ValueError as e:
+        raise BuildError(f"--{kind}: could not read {text!r}; give a comma list of {list(valid)} or 'all'") from e
+    bad = [x for x in items if x not in valid]
+    if bad or not items:
+        raise BuildError(f"--{kind}: unknown {bad or text!r}; choose from {list(valid)} or 'all'")
+    return items
+
+
+def main(argv: list[str] | None = None) -> None:
+    p = argparse.ArgumentParser(prog="forge-build-sim", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--tools", default="all", help="'all' or a comma list of tool names")
+    p.add_argument("--settings", default="1,2,3", help="comma list of settings (1..3) or 'all'")
+    p.add_argument("--episodes", type=int, default=30, help="successful demos per tool and setting")
+    p.add_argument("--root", type=Path, required=True, help="dataset folder (must not exist, or be this build's)")
+    p.add_argument("--repo-id", required=True, help="USER/NAME of the dataset")
+    p.add_argument("--image-size", type=int, default=128, help="agentview image size, pixels")
+    p.add_argument("--max-attempts-factor", type=float, default=3.0, help="attempts per demo before giving up")
+    p.add_argument("--push-to-hub", action="store_true", help="upload the finished dataset with a dataset card")
+    p.add_argument("--private", action="store_true", help="with --push-to-hub: a private repository")
+    d = MPPIConfig()
+    p.add_argument("--mppi-samples", type=int, default=d.samples)
+    p.add_argument("--mppi-horizon", type=int, default=d.horizon)
+    p.add_argument("--mppi-temperature", type=float, default=d.temperature)
+    p.add_argument("--mppi-noise", type=float, default=d.noise)
+    args = p.parse_args(argv)
+    try:
+        tools = _parse_list(args.tools, TOOLS, "tools")
+        settings = _parse_list(args.settings, SETTINGS, "settings", cast=int)
+        if args.episodes < 1:
+            raise BuildError("--episodes must be >= 1")
+        if args.image_size < 16:
+            raise BuildError("--image-size must be >= 16 pixels")
+        if "/" not in args.repo_id:
+            raise BuildError(f"--repo-id {args.repo_id!r}: use the form USER/NAME")
+        if min(args.mppi_samples, args.mppi_horizon) < 1 or args.mppi_temperature <= 0 or args.mppi_noise <= 0:
+            raise BuildError("--mppi-samples/--mppi-horizon must be >= 1 and --mppi-temperature/--mppi-noise > 0")
+        cfg = MPPIConfig(samples=args.mppi_samples, horizon=args.mppi_horizon, temperature=args.mppi_temperature,
+                         noise=args.mppi_noise)
+        b = SimBuilder(tools, settings, args.episodes, args.root, args.repo_id, args.image_size,
+                       args.max_attempts_factor, cfg)
+        start = time.perf_counter()
+        if b.check_outputs():
+            print(f"{b.root} is already complete")
+        else:
+            stats = b.plan()
+            b.assemble()
+            print(f"\nMPPI success per tool and setting (kept / attempts), {time.perf_counter() - start:.0f} s:")
+            for (tool, setting), s in stats.items():
+                print(f"  {tool:8s} S{setting}: {s['kept']}/{s['attempts']} = {s['success_rate']:.0%}, "
+                      f"{s['seconds'] / max(s['kept'], 1):.1f} s per kept demo")
+        if args.push_to_hub:
+            b.push_to_hub(private=args.private)
+        print(f"dataset: {b.root} (LeRobotDataset('{b.repo_id}', root='{b.root}'))")
+    except BuildError as e:
+        print(f"forge-build-sim: error: {e}", file=sys.stderr)
+        raise SystemExit(2) from None
+
+
+if __name__ == "__main__":
+    main()
