@@ -56,7 +56,8 @@ def features(image_size: int) -> dict:
         "observation.keypoints_future": {
             "dtype": "float32", "shape": (HORIZON, N_KEYPOINTS, 2), "names": ["step", "keypoint", "xy"],
         },
-        "observation.keypoints_future_is_pad": {"dtype": "bool", "shape": (HORIZON,), "names": None},
+        # not an observation.* key: a training mask, never normalised or fed to a policy as state
+        "keypoints_future_is_pad": {"dtype": "bool", "shape": (HORIZON,), "names": None},
         "action": {"dtype": "float32", "shape": (7,), "names": ["dx", "dy", "dz", "rx", "ry", "rz", "gripper"]},
         "tool_index": {"dtype": "int64", "shape": (1,), "names": None},  # index into TOOLS
         "setting": {"dtype": "int64", "shape": (1,), "names": None},
@@ -249,7 +250,7 @@ class SimBuilder:
                 "observation.keypoints": o["keypoints"],
                 "observation.keypoints_visible": o["keypoints_visible"],
                 "observation.keypoints_future": future[t],
-                "observation.keypoints_future_is_pad": pad[t],
+                "keypoints_future_is_pad": pad[t],
                 "action": action,
                 "tool_index": np.array([tool_index]),
                 "setting": np.array([rec["setting"]]),
@@ -279,7 +280,7 @@ def dataset_card_kwargs(builder: SimBuilder) -> dict:
         "Features: `observation.images.agentview` (video), `observation.state` (joint pos/vel, grip pose, "
         "fingers), `observation.keypoints` (7, 2) pixels [hitting point, target point, 5 tool keypoints from "
         "mask + farthest point sampling], `observation.keypoints_visible`, `observation.keypoints_future` "
-        f"(8, 7, 2): the next 8 keypoint frames, with `observation.keypoints_future_is_pad`; `action` (7): "
+        f"(8, 7, 2): the next 8 keypoint frames, with `keypoints_future_is_pad`; `action` (7): "
         "end-effector delta position, delta rotation (axis-angle) and gripper in [-1, 1] at 20 Hz; per frame "
         "`tool_index`, `setting`, `hit_index`, `target_pos`.\n\n"
         f"Split (meta/toolhit_splits.json): stage 1 (keypoints, action-free) uses all episodes; stage 2 "
