@@ -1,0 +1,217 @@
+"""forge-build-sim: MPPI demos -> LeRobotDataset v3, resumable, with keypoint futures and splits."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from forge_datasets import build_sim
+from forge_datasets.build_sim import HORIZON, BuildError, SimBuilder, future_keypoints, group_seed, main
+from forge_datasets.mppi import REWARDS, MPPIConfig, Term
+from gym_toolhit import TOOLS, ToolHitEnv
+
+REPO = "local/toolhit_test"
+BIN = Path(sys.executable).parent
+
+
+@pytest.fixture(scope="module")
+def built(tmp_path_factory):
+    root = tmp_path_factory.mktemp("build") / "toolhit"
+    main(["--tools", "book", "--settings", "1", "--episodes", "2", "--root", str(root), "--repo-id", REPO,
+          "--image-size", "64"])
+    return root
+
+
+def load(root):
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    return LeRobotDataset(REPO, root=root)
+
+
+def test_dataset_opens_with_declared_shapes(built):
+    ds = load(built)
+    assert ds.num_episodes == 2 and ds.fps == 20
+    frame = ds[0]
+    assert frame["observation.images.agentview"].shape == (3, 64, 64)
+    assert frame["observation.state"].shape == (23,)
+    assert frame["observation.keypoints"].shape == (7, 2)
+    assert frame["observation.keypoints_visible"].shape == (7,)
+    assert frame["observation.keypoints_future"].shape == (HORIZON, 7, 2)
+    assert frame["keypoints_future_is_pad"].shape == (HORIZON,)
+    assert frame["action"].shape == (7,) and frame["task"].startswith("Strike the red target cube")
+    assert int(frame["tool_index"]) == TOOLS.index("book") and int(frame["setting"]) == 1
+    assert (frame["action"].abs() <= 1).all() and frame["action"][6] == 1.0  # gripper stays closed
+
+
+def test_keypoints_match_the_env_and_futures_are_the_next_frames(built):
+    ds = load(built)
+    episodes = [json.loads(line) for line in (built / "meta" / "toolhit_episodes.jsonl").read_text().splitlines()]
+    ep = episodes[1]
+    lo, hi = ds.meta.episodes["dataset_from_index"][1], ds.meta.episodes["dataset_to_index"][1]
+    frames = [ds[i] for i in range(lo, hi)]
+    actions = np.stack([f["action"].numpy() for f in frames])
+    # replaying the episode's actions from its seed reproduces it, keypoints and state frame by frame
+    env = ToolHitEnv("book", 1, observation_height=64, observation_width=64)
+    obs, _ = env.reset(seed=ep["seed"])
+    for t, f in enumerate(frames):
+        np.testing.assert_allclose(f["observation.keypoints"].numpy(), obs["keypoints"], atol=1e-5)
+        np.testing.assert_allclose(f["observation.state"].numpy(), obs["agent_pos"], atol=1e-5)
+        obs, _, terminated, _, info = env.step(actions[t])
+    assert terminated and info["is_success"] and len(frames) == ep["length"]
+    np.testing.assert_allclose(frames[0]["target_pos"].numpy(), ep["target_pos"], atol=1e-6)
+    # keypoints_future[t] == keypoints[t+1 .. t+8], padded with the last frame at the end
+    kp = np.stack([f["observation.keypoints"].numpy() for f in frames])
+    for t in (0, len(frames) - 3, len(frames) - 1):
+        fut, pad = frames[t]["observation.keypoints_future"].numpy(), frames[t]["keypoints_future_is_pad"].numpy()
+        for h in range(HORIZON):
+            np.testing.assert_array_equal(fut[h], kp[min(t + 1 + h, len(frames) - 1)])
+            assert pad[h] == (t + 1 + h >= len(frames))
+
+
+def test_future_keypoints_helper():
+    kp = np.arange(5 * 7 * 2, dtype=np.float32).reshape(5, 7, 2)
+    fut, pad = future_keypoints(kp, horizon=3)
+    assert fut.shape == (5, 3, 7, 2)
+    np.testing.assert_array_equal(fut[1], kp[2:5])
+    np.testing.assert_array_equal(fut[3], kp[[4, 4, 4]])
+    assert pad[3].tolist() == [False, True, True] and not pad[0].any()
+
+
+def test_splits_and_metadata(built):
+    splits = json.loads((built / "meta" / "toolhit_splits.json").read_text())
+    assert splits["episode_ranges_per_tool"] == {"book": [0, 2]}
+    assert splits["stage1_keypoints_all_tools"] == [0, 1] and splits["stage2_actions_seen_tools"] == []
+    manifest = json.loads((built.with_name("toolhit.build") / "manifest.json").read_text())
+    assert manifest["complete"] and manifest["episodes"] == 2
+
+
+def test_rerun_of_a_complete_build_is_a_no_op(built, capsys):
+    mtime = (built / "meta" / "info.json").stat().st_mtime
+    main(["--tools", "book", "--settings", "1", "--episodes", "2", "--root", str(built), "--repo-id", REPO,
+          "--image-size", "64"])
+    assert "already complete" in capsys.readouterr().out
+    assert (built / "meta" / "info.json").stat().st_mtime == mtime
+
+
+def test_lerobot_baseline_trains_on_it(built, tmp_path):
+    env = {**os.environ, "HF_HUB_OFFLINE": "1"}
+    proc = subprocess.run(
+        [str(BIN / "lerobot-train"), f"--dataset.repo_id={REPO}", f"--dataset.root={built}", "--policy.type=act",
+         "--policy.pretrained_backbone_weights=null", "--policy.chunk_size=8", "--policy.n_action_steps=8",
+         "--policy.dim_model=64", "--policy.dim_feedforward=128", "--policy.n_encoder_layers=1",
+         "--policy.n_decoder_layers=1", "--policy.device=cpu", "--policy.push_to_hub=false", "--batch_size=4",
+         "--steps=2", "--save_freq=2", "--num_workers=0", "--dataset.episodes=[0,1]",
+         f"--output_dir={tmp_path / 'train'}", "--wandb.enable=false"],
+        cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-4000:]
+    assert (tmp_path / "train" / "checkpoints" / "last" / "pretrained_model" / "model.safetensors").exists()
+
+
+def test_killed_build_resumes_without_loss_or_duplicates(tmp_path):
+    root = tmp_path / "ds"
+    cmd = [str(BIN / "forge-build-sim"), "--tools", "hammer", "--settings", "2", "--episodes", "3", "--root",
+           str(root), "--repo-id", REPO, "--image-size", "32"]
+    env = {**os.environ, "HF_HUB_OFFLINE": "1"}
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    group = tmp_path / "ds.build" / "hammer_s2"
+    deadline = time.time() + 300
+    while not list(group.glob("attempt_*.json")) and time.time() < deadline:
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    first = sorted(p.name for p in group.glob("attempt_*.json"))
+    assert first and not root.exists()
+    (group / "attempt_00099.json.tmp4242").write_text("{half a fi")  # as if killed mid-write
+    (tmp_path / "ds.tmp").mkdir()  # as if killed mid-assembly
+    (tmp_path / "ds.tmp" / "junk").write_text("x")
+    done = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=900)
+    assert done.returncode == 0, done.stderr[-3000:]
+    attempts = [json.loads(p.read_text()) for p in sorted(group.glob("attempt_*.json"))]
+    assert [a["attempt"] for a in attempts] == list(range(len(attempts)))  # contiguous, none redone
+    assert set(first) <= {f"attempt_{a['attempt']:05d}.json" for a in attempts}
+    assert len({a["seed"] for a in attempts}) == len(attempts)
+    assert not (tmp_path / "ds.tmp").exists() and not list(group.glob("*.tmp*"))
+    ds = load(root)
+    kept = [json.loads(line) for line in (root / "meta" / "toolhit_episodes.jsonl").read_text().splitlines()]
+    assert ds.num_episodes == 3 and [e["seed"] for e in kept] == [a["seed"] for a in attempts if a["success"]][:3]
+
+
+def test_conflicting_and_corrupted_outputs_give_clear_errors(tmp_path, capsys):
+    base = ["--tools", "book", "--settings", "1", "--repo-id", REPO, "--image-size", "32"]
+    foreign = tmp_path / "foreign"
+    foreign.mkdir()
+    (foreign / "something.txt").write_text("not a dataset")
+    with pytest.raises(SystemExit) as e:
+        main([*base, "--episodes", "1", "--root", str(foreign)])
+    assert e.value.code == 2 and "exists and is not a finished forge-build-sim dataset" in capsys.readouterr().err
+
+    root = tmp_path / "ds"
+    b = SimBuilder(["book"], [1], 1, root, REPO, 32)
+    b.work.mkdir()
+    (b.work / "manifest.json").write_text(json.dumps({**b.manifest, "episodes": 5, "complete": False}))
+    with pytest.raises(SystemExit):
+        main([*base, "--episodes", "1", "--root", str(root)])
+    assert "holds a build with other episodes (episodes=5)" in capsys.readouterr().err
+
+    (b.work / "manifest.json").write_text("{not json")
+    with pytest.raises(BuildError, match="corrupted; delete"):
+        b.check_outputs()
+    (b.work / "manifest.json").write_text(json.dumps({**b.manifest, "complete": False}))
+    (b.work / "book_s1").mkdir()
+    (b.work / "book_s1" / "attempt_00000.json").write_text("{trunc")
+    with pytest.raises(BuildError, match=r"corrupted attempt file .*attempt_00000.json"):
+        b.plan()
+
+    for args, msg in [(["--tools", "wrench"], "--tools: unknown ['wrench']"),
+                      (["--settings", "1,7"], "--settings: unknown [7]"),
+                      (["--episodes", "0"], "--episodes must be >= 1")]:
+        argv = [*base, "--episodes", "1", "--root", str(tmp_path / "x")]
+        for i in range(0, len(args), 2):
+            argv[argv.index(args[i]) + 1] = args[i + 1]
+        with pytest.raises(SystemExit):
+            main(argv)
+        assert msg in capsys.readouterr().err
+
+
+def test_push_to_hub_uploads_with_a_dataset_card(built, monkeypatch):
+    calls = []
+
+    class FakeApi:
+        def __getattr__(self, name):
+            return lambda *a, **k: calls.append((name, a, k))
+
+    cards = []
+    monkeypatch.setattr("lerobot.datasets.lerobot_dataset.HfApi", FakeApi)
+    monkeypatch.setattr("huggingface_hub.DatasetCard.push_to_hub", lambda self, **k: cards.append((str(self), k)))
+    SimBuilder(["book"], [1], 2, built, REPO, 64).push_to_hub(private=True)
+    names = [c[0] for c in calls]
+    assert names[:2] == ["create_repo", "upload_folder"]
+    assert calls[0][2]["repo_id"] == REPO and calls[0][2]["private"] is True
+    assert Path(calls[1][2]["folder_path"]) == built and calls[1][2]["repo_type"] == "dataset"
+    text, kwargs = cards[0]
+    assert kwargs["repo_id"] == REPO
+    for needle in ("ToolHit", "observation.keypoints_future", "seen tools", "FORGE", "forge", "apache-2.0"):
+        assert needle in text
+
+
+def test_reward_table_is_the_papers():
+    assert REWARDS[1]["r_x"] == Term("d_x", 22.0, sharpness=18.0)
+    assert REWARDS[3]["r_xy_prog"] == Term("delta_d_xy", 145.0, clip=0.018)
+    assert REWARDS[4]["r_hit"] == Term("neg_delta_z_head", 150.0, clip=0.05)
+    assert [len(REWARDS[s]) for s in (1, 2, 3, 4)] == [6, 7, 7, 7]
+    t = Term("d_x", 22.0, sharpness=18.0)
+    assert t(np.array(0.1)) == pytest.approx(22.0 * np.exp(-1.8))
+    assert Term("delta_d_x", 120.0, clip=0.02)(np.array([0.05, -0.01])).tolist() == pytest.approx([2.4, -1.2])
+    assert MPPIConfig().samples >= 8
+
+
+def test_group_seeds_are_distinct():
+    seeds = {group_seed(t, s, a) for t in TOOLS for s in (1, 2, 3) for a in range(200)}
+    assert len(seeds) == 7 * 3 * 200
+    assert build_sim.SEEN_TOOLS == ("hammer", "tobject", "pickaxe", "mustard")
