@@ -1,9 +1,12 @@
 """forge-demo: the README's main job on a small embedded default.
 
-Today (environment stage of the pipeline): build ToolHit-v0 for every tool and setting, run the
-scripted striker from a few seeds, save a short video per tool and print the success table.
+The pipeline so far, on a small embedded default:
+1. build ToolHit-v0 for every tool and setting, run the scripted striker from a few seeds, save a
+   short video per tool and print the success table;
+2. generate a few MPPI demonstrations of two tools with forge-build-sim into a local
+   LeRobotDataset (resumable: a rerun reuses what is there) and print the per-tool MPPI success.
 
-    forge-demo [--seeds 2] [--out outputs/demo] [--size 128]
+    forge-demo [--seeds 2] [--out outputs/demo] [--size 128] [--mppi-tools hammer,book] [--mppi-episodes 2]
 """
 
 from __future__ import annotations
@@ -37,9 +40,17 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--seeds", type=int, default=2, help="scripted strikes per tool and setting")
     p.add_argument("--out", type=Path, default=Path("outputs/demo"), help="where the videos go")
     p.add_argument("--size", type=int, default=128, help="agentview image size, pixels")
+    p.add_argument("--mppi-tools", default="hammer,book", help="tools for the MPPI dataset step")
+    p.add_argument("--mppi-episodes", type=int, default=2, help="MPPI demos per tool (setting 1)")
     args = p.parse_args(argv)
     if args.seeds < 1:
         p.error("--seeds must be >= 1")
+    from forge_datasets.build_sim import BuildError, SimBuilder, _parse_list
+
+    try:
+        mppi_tools = _parse_list(args.mppi_tools, TOOLS, "mppi-tools")
+    except BuildError as e:
+        p.error(str(e))
     args.out.mkdir(parents=True, exist_ok=True)
 
     table: dict[str, list[float]] = {}
@@ -67,6 +78,19 @@ def main(argv: list[str] | None = None) -> None:
     for tool, row in table.items():
         print(f"{tool:<10}" + "".join(f"  {v:.2f}" for v in row) + f"  {np.mean(row):.2f}")
     print(f"{'overall':<10}" + " " * (6 * len(SETTINGS)) + f"  {np.mean(list(table.values())):.2f}")
+
+    root = args.out / "toolhit_mini"
+    builder = SimBuilder(mppi_tools, [1], args.mppi_episodes, root, "local/toolhit_mini", image_size=64)
+    if builder.check_outputs():
+        print(f"\n{root} is already complete (delete it and {builder.work} to rebuild)")
+    else:
+        stats = builder.plan()
+        builder.assemble()
+        print("\nMPPI demonstrations (setting 1): kept / attempts")
+        for (tool, _), st in stats.items():
+            print(f"{tool:<10}  {st['kept']}/{st['attempts']} = {st['success_rate']:.0%}, "
+                  f"{st['seconds'] / max(st['kept'], 1):.1f} s per demo")
+    print(f"LeRobotDataset: LeRobotDataset('local/toolhit_mini', root='{root}')")
 
 
 if __name__ == "__main__":
