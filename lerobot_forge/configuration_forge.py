@@ -1,0 +1,162 @@
+"""Configuration of the `forge` policy (FORGE, Sec. 3.3, Appx. A.3).
+
+    lerobot-train --policy.type=forge --policy.stage=keypoints ...                         # stage 1: System 2
+    lerobot-train --policy.type=forge --policy.stage=actions \\
+                  --policy.keypoint_model_path=<stage-1 .../pretrained_model> ...           # stage 2: System 1
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from lerobot.configs.policies import PreTrainedConfig
+from lerobot.configs.types import NormalizationMode
+from lerobot.optim.optimizers import AdamWConfig
+from lerobot.optim.schedulers import CosineDecayWithWarmupSchedulerConfig
+
+OBS_KEYPOINTS = "observation.keypoints"
+OBS_KEYPOINTS_FUTURE = "observation.keypoints_future"
+KEYPOINTS_FUTURE_IS_PAD = "keypoints_future_is_pad"
+STAGES = ("keypoints", "actions")
+VARIANTS = ("forge", "fm", "gt_keypoints")
+
+
+@PreTrainedConfig.register_subclass("forge")
+@dataclass
+class ForgeConfig(PreTrainedConfig):
+    """FORGE: System 2 (`KeypointFlow`, keypoint motion predictor) and System 1 (`ActionFlow`, grounded
+    execution policy), both conditional flow matching. Variants of the same policy:
+    `forge` (two systems), `fm` (end-to-end flow matching on image, state and current keypoints, the
+    paper's FM baseline) and `gt_keypoints` (System 1 conditioned on ground-truth future keypoints, Tab. 3)."""
+
+    stage: str = "keypoints"  # "keypoints": train System 2; "actions": train System 1 with System 2 frozen
+    variant: str = "forge"  # "forge" | "fm" | "gt_keypoints"
+    keypoint_model_path: str | None = None  # stage-1 pretrained_model folder (needed for stage=actions, variant=forge)
+
+    n_obs_steps: int = 8  # history horizon (control steps) of state and keypoints; the image is the current one
+    horizon: int = 8  # H: predicted keypoint trajectory length (steps)
+    num_keypoints: int = 7  # K: hitting point, target point, 5 tool keypoints
+    chunk_size: int = 8  # action chunk length (steps)
+    n_action_steps: int = 8  # actions executed per chunk (<= chunk_size)
+
+    vision_backbone: str = "cnn"  # "cnn" (small conv net, trains from scratch) or "resnet18"
+    pretrained_backbone_weights: str | None = None  # torchvision weights for resnet18; None = offline, no download
+    image_feature_dim: int = 128  # image embedding size
+    keypoint_feature_dim: int = 128  # E_kp output size
+    hidden_dim: int = 256  # width of the velocity networks
+    num_blocks: int = 3  # residual MLP blocks per velocity network
+    time_embed_dim: int = 64  # sinusoidal embedding of the flow time tau
+
+    num_inference_steps: int = 10  # integration steps from noise (tau = 0) to data (tau = 1)
+    integrator: str = "euler"  # "euler" | "midpoint"
+    perturb_prob: float = 0.5  # probability that a predicted keypoint is shifted in stage-2 training (Sec. 3.3)
+    perturb_min_px: float = 1.0  # shift magnitude range, pixels
+    perturb_max_px: float = 5.0
+
+    normalization_mapping: dict[str, NormalizationMode] = field(
+        default_factory=lambda: {
+            "VISUAL": NormalizationMode.IDENTITY,  # images in [0, 1]; the encoder standardises them
+            "STATE": NormalizationMode.MEAN_STD,  # observation.state only: keypoints are scaled by the image size
+            "ACTION": NormalizationMode.MEAN_STD,
+        }
+    )
+
+    optimizer_lr: float = 3e-4  # AdamW learning rate
+    optimizer_weight_decay: float = 1e-6
+    optimizer_grad_clip_norm: float = 10.0
+    scheduler_warmup_steps: int = 500  # linear warm-up, steps
+    scheduler_decay_steps: int = 120_000  # cosine decay length (paper: 240k stage 1, 120k stage 2)
+    scheduler_decay_lr: float = 1e-5
+
+    def __post_init__(self):
+        super().__post_init__()
+        if self.stage not in STAGES:
+            raise ValueError(f"policy.stage={self.stage!r}: choose one of {STAGES}")
+        if self.variant not in VARIANTS:
+            raise ValueError(f"policy.variant={self.variant!r}: choose one of {VARIANTS}")
+        if self.variant != "forge" and self.stage == "keypoints":
+            raise ValueError(f"policy.variant={self.variant} has no System 2: train it with --policy.stage=actions")
+        if self.stage == "actions" and self.variant == "forge" and not self.keypoint_model_path and not self.pretrained_path:
+            raise ValueError(
+                "policy.stage=actions needs the frozen System 2: set --policy.keypoint_model_path to the stage-1 "
+                "run's checkpoints/last/pretrained_model"
+            )
+        for name in ("n_obs_steps", "horizon", "num_keypoints", "chunk_size", "n_action_steps", "num_inference_steps"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"policy.{name} must be >= 1, got {getattr(self, name)}")
+        if self.n_action_steps > self.chunk_size:
+            raise ValueError(f"policy.n_action_steps ({self.n_action_steps}) must be <= policy.chunk_size ({self.chunk_size})")
+        if self.integrator not in ("euler", "midpoint"):
+            raise ValueError(f"policy.integrator={self.integrator!r}: choose 'euler' or 'midpoint'")
+        if self.vision_backbone not in ("cnn", "resnet18"):
+            raise ValueError(f"policy.vision_backbone={self.vision_backbone!r}: choose 'cnn' or 'resnet18'")
+        if not 0.0 <= self.perturb_prob <= 1.0 or not 0.0 <= self.perturb_min_px <= self.perturb_max_px:
+            raise ValueError("policy.perturb_prob must be in [0, 1] and 0 <= policy.perturb_min_px <= policy.perturb_max_px")
+
+    # ------------------------------------------------------------------ LeRobot hooks
+    def get_optimizer_preset(self) -> AdamWConfig:
+        return AdamWConfig(lr=self.optimizer_lr, weight_decay=self.optimizer_weight_decay,
+                           grad_clip_norm=self.optimizer_grad_clip_norm)
+
+    def get_scheduler_preset(self) -> CosineDecayWithWarmupSchedulerConfig:
+        return CosineDecayWithWarmupSchedulerConfig(
+            num_warmup_steps=self.scheduler_warmup_steps, num_decay_steps=self.scheduler_decay_steps,
+            peak_lr=self.optimizer_lr, decay_lr=self.scheduler_decay_lr,
+        )
+
+    def validate_features(self) -> None:
+        if not self.image_features:
+            raise ValueError("forge needs a camera image among the inputs (observation.images.*)")
+        kp = self.input_features.get(OBS_KEYPOINTS)
+        if kp is None and self.variant != "fm":
+            raise ValueError(
+                f"the dataset has no {OBS_KEYPOINTS}: build it with forge-build-sim or forge-convert-real "
+                "(which add the keypoint features), or train --policy.variant=fm"
+            )
+        if kp is not None and tuple(kp.shape) != (self.num_keypoints, 2):
+            raise ValueError(
+                f"{OBS_KEYPOINTS} has shape {tuple(kp.shape)} but --policy.num_keypoints={self.num_keypoints}: "
+                f"set --policy.num_keypoints={kp.shape[0]}"
+            )
+        future = self.input_features.get(OBS_KEYPOINTS_FUTURE)
+        needs_future = self.stage == "keypoints" or self.variant == "gt_keypoints"
+        if needs_future and future is None:
+            raise ValueError(f"--policy.stage={self.stage} --policy.variant={self.variant} trains on "
+                             f"{OBS_KEYPOINTS_FUTURE}, which the dataset lacks: build it with forge-build-sim")
+        if future is not None and tuple(future.shape)[:1] != (self.horizon,):
+            raise ValueError(f"{OBS_KEYPOINTS_FUTURE} has {future.shape[0]} steps but --policy.horizon={self.horizon}: "
+                             f"set --policy.horizon={future.shape[0]}")
+        if self.stage == "actions" and self.action_feature is None:
+            raise ValueError("--policy.stage=actions needs an 'action' feature in the dataset")
+
+    @property
+    def image_key(self) -> str:
+        return next(iter(self.image_features))
+
+    @property
+    def image_size(self) -> tuple[int, int]:
+        """(height, width) of the camera image, pixels: the keypoints' coordinate frame."""
+        shape = self.image_features[self.image_key].shape
+        return int(shape[1]), int(shape[2])
+
+    @property
+    def state_dim(self) -> int:
+        ft = self.input_features.get("observation.state")
+        return int(ft.shape[0]) if ft is not None else 0
+
+    @property
+    def action_dim(self) -> int:
+        return int(self.action_feature.shape[0]) if self.action_feature is not None else 0
+
+    @property
+    def observation_delta_indices(self) -> list[int]:
+        return list(range(1 - self.n_obs_steps, 1))
+
+    @property
+    def action_delta_indices(self) -> list[int] | None:
+        return list(range(self.chunk_size)) if self.stage == "actions" else None
+
+    @property
+    def reward_delta_indices(self) -> None:
+        return None
+

@@ -1,0 +1,278 @@
+"""The `forge` policy: System 2 (KeypointFlow) predicts the keypoint plan, System 1 (ActionFlow) grounds it.
+
+FORGE, Sec. 3.3 (Eq. 1-5) and Appx. A.3. Shapes: keypoints (B, K, 2) pixels, x right, y down; a keypoint
+trajectory (B, H, K, 2); an action chunk (B, chunk, action_dim). Inside the networks keypoints are
+scaled by the image size to [-1, 1] (a fixed map, so stage 1 and stage 2 agree whatever their
+datasets' statistics); state and actions are standardised by LeRobot's processors.
+"""
+
+from __future__ import annotations
+
+import json
+from collections import deque
+from pathlib import Path
+
+import torch
+from lerobot.policies.pretrained import PreTrainedPolicy
+from lerobot.utils.constants import ACTION, OBS_STATE
+from torch import Tensor, nn
+
+from .configuration_forge import KEYPOINTS_FUTURE_IS_PAD, OBS_KEYPOINTS, OBS_KEYPOINTS_FUTURE, ForgeConfig
+from .flow_matching import VelocityMLP, flow_matching_loss, integrate
+
+
+class ImageEncoder(nn.Module):
+    """(B, 3, H, W) in [0, 1] -> (B, dim). A small conv net by default (no download); resnet18 optional."""
+
+    def __init__(self, cfg: ForgeConfig):
+        super().__init__()
+        if cfg.vision_backbone == "resnet18":
+            import torchvision
+
+            net = torchvision.models.resnet18(weights=cfg.pretrained_backbone_weights)
+            net.fc = nn.Identity()
+            self.body, width = net, 512
+            self.register_buffer("mean", torch.tensor([0.485, 0.456, 0.406]).view(1, 3, 1, 1), persistent=False)
+            self.register_buffer("std", torch.tensor([0.229, 0.224, 0.225]).view(1, 3, 1, 1), persistent=False)
+        else:
+            def block(i, o, k):
+                return [nn.Conv2d(i, o, k, stride=2, padding=k // 2), nn.GroupNorm(8, o), nn.SiLU()]
+
+            self.body = nn.Sequential(*block(3, 32, 5), *block(32, 64, 3), *block(64, 128, 3), *block(128, 128, 3),
+                                      nn.AdaptiveAvgPool2d(4), nn.Flatten())
+            width = 128 * 16
+            self.register_buffer("mean", torch.full((1, 3, 1, 1), 0.5), persistent=False)
+            self.register_buffer("std", torch.full((1, 3, 1, 1), 0.25), persistent=False)
+        self.proj = nn.Sequential(nn.Linear(width, cfg.image_feature_dim), nn.LayerNorm(cfg.image_feature_dim))
+
+    def forward(self, image: Tensor) -> Tensor:
+        return self.proj(self.body((image - self.mean) / self.std))
+
+
+def mlp(i: int, o: int, hidden: int) -> nn.Sequential:
+    return nn.Sequential(nn.Linear(i, hidden), nn.SiLU(), nn.Linear(hidden, o), nn.LayerNorm(o))
+
+
+class KeypointFlow(nn.Module):
+    """System 2, the keypoint motion predictor pi_sys2(X_{t:t+H} | o_t, x_t) (Eq. 2).
+
+    Conditioned on the current image and the keypoint history (E_kp on the flattened points)."""
+
+    def __init__(self, cfg: ForgeConfig):
+        super().__init__()
+        self.cfg = cfg
+        k, h = cfg.num_keypoints, cfg.horizon
+        self.image = ImageEncoder(cfg)
+        self.kp_encoder = mlp(cfg.n_obs_steps * k * 2, cfg.keypoint_feature_dim, cfg.hidden_dim)  # E_kp
+        self.velocity = VelocityMLP((h, k, 2), cfg.image_feature_dim + cfg.keypoint_feature_dim, cfg.hidden_dim,
+                                    cfg.num_blocks, cfg.time_embed_dim)
+
+    def condition(self, image: Tensor, kp_hist: Tensor) -> Tensor:
+        """image (B, 3, H, W); kp_hist (B, n_obs, K, 2) normalised -> (B, cond_dim)."""
+        return torch.cat([self.image(image), self.kp_encoder(kp_hist.flatten(1))], dim=-1)
+
+    def loss(self, image: Tensor, kp_hist: Tensor, future: Tensor, mask: Tensor | None) -> Tensor:
+        cond = self.condition(image, kp_hist)
+        return flow_matching_loss(lambda x, t: self.velocity(x, t, cond), future, mask)
+
+    def sample(self, image: Tensor, kp_hist: Tensor, generator: torch.Generator | None = None) -> Tensor:
+        cond = self.condition(image, kp_hist)
+        shape = (image.shape[0], self.cfg.horizon, self.cfg.num_keypoints, 2)
+        return integrate(lambda x, t: self.velocity(x, t, cond), shape, self.cfg.num_inference_steps,
+                         self.cfg.integrator, image.device, generator)
+
+
+class ActionFlow(nn.Module):
+    """System 1, the grounded execution policy pi_sys1(A_{t:t+H} | o_t, q_t, X~_{t:t+H}) (Eq. 5).
+
+    variant "fm" replaces the keypoint plan by the current hitting and target points (the FM baseline
+    gets the same inputs as FORGE: image, state and the initial hitting and target points)."""
+
+    def __init__(self, cfg: ForgeConfig):
+        super().__init__()
+        self.cfg = cfg
+        self.image = ImageEncoder(cfg)
+        self.state = mlp(cfg.n_obs_steps * cfg.state_dim, cfg.hidden_dim // 2, cfg.hidden_dim) if cfg.state_dim else None
+        plan_in = cfg.horizon * cfg.num_keypoints * 2 if cfg.variant != "fm" else 2 * 2
+        self.plan = mlp(plan_in, cfg.keypoint_feature_dim, cfg.hidden_dim)
+        cond = cfg.image_feature_dim + cfg.keypoint_feature_dim + (cfg.hidden_dim // 2 if cfg.state_dim else 0)
+        self.velocity = VelocityMLP((cfg.chunk_size, cfg.action_dim), cond, cfg.hidden_dim, cfg.num_blocks,
+                                    cfg.time_embed_dim)
+
+    def condition(self, image: Tensor, state_hist: Tensor | None, plan: Tensor) -> Tensor:
+        parts = [self.image(image), self.plan(plan.flatten(1))]
+        if self.state is not None:
+            parts.append(self.state(state_hist.flatten(1)))
+        return torch.cat(parts, dim=-1)
+
+    def loss(self, cond: Tensor, actions: Tensor, mask: Tensor | None) -> Tensor:
+        return flow_matching_loss(lambda x, t: self.velocity(x, t, cond), actions, mask)
+
+    def sample(self, cond: Tensor, generator: torch.Generator | None = None) -> Tensor:
+        shape = (cond.shape[0], self.cfg.chunk_size, self.cfg.action_dim)
+        return integrate(lambda x, t: self.velocity(x, t, cond), shape, self.cfg.num_inference_steps,
+                         self.cfg.integrator, cond.device, generator)
+
+
+class ForgePolicy(PreTrainedPolicy):
+    """FORGE (Functional Reasoning and Grounded Execution) as a LeRobot policy."""
+
+    config_class = ForgeConfig
+    name = "forge"
+
+    def __init__(self, config: ForgeConfig, **kwargs):
+        super().__init__(config)
+        config.validate_features()
+        self.config = config
+        h, w = config.image_size
+        self.register_buffer("px_scale", torch.tensor([w / 2.0, h / 2.0]), persistent=False)
+        self.keypoint_flow = KeypointFlow(config) if config.variant == "forge" else None
+        self.action_flow = ActionFlow(config) if config.stage == "actions" else None
+        if config.stage == "actions" and self.keypoint_flow is not None:
+            if config.pretrained_path is None:  # fresh stage-2 training; a reload gets the weights from its checkpoint
+                self._load_keypoint_model(Path(config.keypoint_model_path))
+            self.keypoint_flow.requires_grad_(False)
+            self.keypoint_flow.eval()
+        self.last_keypoint_plan: Tensor | None = None  # (B, H, K, 2) pixels, from the last System 2 call
+        self.reset()
+
+    # ------------------------------------------------------------------ stage-1 weights
+    def _load_keypoint_model(self, path: Path) -> None:
+        from safetensors.torch import load_file
+
+        cfg_file, weights = path / "config.json", path / "model.safetensors"
+        if not weights.exists() or not cfg_file.exists():
+            raise FileNotFoundError(
+                f"--policy.keypoint_model_path={path} has no config.json/model.safetensors: point it at the stage-1 "
+                "run's checkpoints/last/pretrained_model"
+            )
+        stage1 = json.loads(cfg_file.read_text())
+        for name in ("num_keypoints", "horizon", "n_obs_steps", "vision_backbone", "image_feature_dim",
+                     "keypoint_feature_dim", "hidden_dim", "num_blocks", "time_embed_dim"):
+            if stage1.get(name) != getattr(self.config, name):
+                raise ValueError(f"the stage-1 model has {name}={stage1.get(name)} but this run has "
+                                 f"{getattr(self.config, name)}: set --policy.{name}={stage1.get(name)}")
+        state = load_file(str(weights))
+        sub = {k.removeprefix("keypoint_flow."): v for k, v in state.items() if k.startswith("keypoint_flow.")}
+        if not sub:
+            raise ValueError(f"{weights} holds no System 2 (keypoint_flow) weights: is it a stage-1 forge checkpoint?")
+        self.keypoint_flow.load_state_dict(sub, strict=True)
+
+    def train(self, mode: bool = True):
+        super().train(mode)
+        if self.config.stage == "actions" and self.keypoint_flow is not None:
+            self.keypoint_flow.eval()  # frozen System 2 (Sec. 3.3)
+        return self
+
+    def get_optim_params(self) -> list:
+        return [p for p in self.parameters() if p.requires_grad]
+
+    def reset(self):
+        self._queues = {OBS_STATE: deque(maxlen=self.config.n_obs_steps), OBS_KEYPOINTS: deque(maxlen=self.config.n_obs_steps)}
+        self._action_queue: deque[Tensor] = deque(maxlen=self.config.n_action_steps)
+
+    # ------------------------------------------------------------------ inputs
+    def _norm_kp(self, px: Tensor) -> Tensor:
+        return px / self.px_scale - 1.0
+
+    def _denorm_kp(self, x: Tensor) -> Tensor:
+        return (x + 1.0) * self.px_scale
+
+    def _current(self, batch: dict, key: str) -> Tensor:
+        """The last history step of a windowed tensor, or the tensor itself at inference."""
+        x = batch[key]
+        windowed = {OBS_KEYPOINTS: 4, OBS_STATE: 3, OBS_KEYPOINTS_FUTURE: 5}.get(key, 5)
+        return x[:, -1] if x.dim() == windowed else x
+
+    def _history(self, batch: dict, key: str, ndim_single: int) -> Tensor:
+        """(B, n_obs, ...): the training window as given, or at inference the rolling queue of observations."""
+        x = batch[key]
+        if x.dim() == ndim_single + 1:
+            return x
+        q = self._queues[key]
+        if not q:
+            q.extend([x] * self.config.n_obs_steps)  # pad the start of an episode with the first observation
+        else:
+            q.append(x)
+        return torch.stack(list(q), dim=1)
+
+    def _perturb(self, plan_px: Tensor) -> Tensor:
+        """Shift each predicted keypoint by 1-5 px (random direction) with probability 0.5 (Sec. 3.3)."""
+        c = self.config
+        shift = torch.empty(plan_px.shape[:-1], device=plan_px.device).uniform_(c.perturb_min_px, c.perturb_max_px)
+        angle = torch.rand(plan_px.shape[:-1], device=plan_px.device) * 2 * torch.pi
+        offset = torch.stack([angle.cos(), angle.sin()], dim=-1) * shift[..., None]
+        on = (torch.rand(plan_px.shape[:-1], device=plan_px.device) < c.perturb_prob)[..., None]
+        return plan_px + offset * on
+
+    def _plan(self, batch: dict, image: Tensor, kp_hist: Tensor, training: bool) -> Tensor:
+        """The keypoint condition of System 1, normalised: (B, H, K, 2) or (B, 2, 2) for variant fm."""
+        c = self.config
+        if c.variant == "fm":
+            return kp_hist[:, -1, :2]
+        if c.variant == "gt_keypoints":
+            if OBS_KEYPOINTS_FUTURE not in batch:
+                raise KeyError(f"--policy.variant=gt_keypoints needs {OBS_KEYPOINTS_FUTURE} in every batch (an oracle)")
+            plan_px = self._current(batch, OBS_KEYPOINTS_FUTURE)
+        else:
+            with torch.no_grad():
+                plan_px = self._denorm_kp(self.keypoint_flow.sample(image, kp_hist))
+            self.last_keypoint_plan = plan_px.detach()
+            if training:
+                plan_px = self._perturb(plan_px)
+        return self._norm_kp(plan_px)
+
+    # ------------------------------------------------------------------ training
+    def forward(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict]:
+        c = self.config
+        image = self._current(batch, c.image_key)
+        kp_hist = self._norm_kp(self._history(batch, OBS_KEYPOINTS, 3))
+        if c.stage == "keypoints":
+            future = self._norm_kp(self._current(batch, OBS_KEYPOINTS_FUTURE))
+            mask = None
+            if KEYPOINTS_FUTURE_IS_PAD in batch:
+                mask = (~batch[KEYPOINTS_FUTURE_IS_PAD].bool()).view(future.shape[0], c.horizon, 1, 1)
+            loss = self.keypoint_flow.loss(image, kp_hist, future, mask)
+            return loss, {"loss_keypoints": loss.item()}
+        plan = self._plan(batch, image, kp_hist, training=True)
+        state = self._history(batch, OBS_STATE, 2) if c.state_dim else None
+        cond = self.action_flow.condition(image, state, plan)
+        mask = None
+        if "action_is_pad" in batch:
+            mask = (~batch["action_is_pad"].bool())[..., None]
+        loss = self.action_flow.loss(cond, batch[ACTION], mask)
+        return loss, {"loss_actions": loss.item()}
+
+    # ------------------------------------------------------------------ inference
+    @torch.no_grad()
+    def predict_keypoints(self, batch: dict[str, Tensor]) -> Tensor:
+        """System 2's keypoint plan (B, H, K, 2) pixels for the current observation."""
+        if self.keypoint_flow is None:
+            raise RuntimeError(f"--policy.variant={self.config.variant} has no System 2")
+        image = self._current(batch, self.config.image_key)
+        kp_hist = self._norm_kp(self._history(batch, OBS_KEYPOINTS, 3))
+        self.last_keypoint_plan = self._denorm_kp(self.keypoint_flow.sample(image, kp_hist))
+        return self.last_keypoint_plan
+
+    @torch.no_grad()
+    def predict_action_chunk(self, batch: dict[str, Tensor], **kwargs) -> Tensor:
+        c = self.config
+        if self.action_flow is None:
+            raise RuntimeError("this is a stage-1 (keypoints) forge model: it predicts keypoint plans "
+                               "(predict_keypoints), not actions; train stage 2 with --policy.stage=actions")
+        image = self._current(batch, c.image_key)
+        kp_hist = self._norm_kp(self._history(batch, OBS_KEYPOINTS, 3))
+        plan = self._plan(batch, image, kp_hist, training=False)
+        state = self._history(batch, OBS_STATE, 2) if c.state_dim else None
+        return self.action_flow.sample(self.action_flow.condition(image, state, plan))
+
+    @torch.no_grad()
+    def select_action(self, batch: dict[str, Tensor], **kwargs) -> Tensor:
+        if len(self._action_queue) == 0:
+            chunk = self.predict_action_chunk(batch)[:, : self.config.n_action_steps]
+            self._action_queue.extend(chunk.transpose(0, 1))
+        else:  # keep the observation history current between chunks
+            self._history(batch, OBS_KEYPOINTS, 3)
+            if self.config.state_dim:
+                self._history(batch, OBS_STATE, 2)
+        return self._action_queue.popleft()
