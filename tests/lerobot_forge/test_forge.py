@@ -1,0 +1,216 @@
+"""The `forge` policy: shapes, learning, save/load, frozen System 2, LeRobot's CLIs, bad inputs."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+from lerobot.configs.types import FeatureType, PolicyFeature
+
+from lerobot_forge.configuration_forge import ForgeConfig
+from lerobot_forge.modeling_forge import ForgePolicy
+
+BIN = Path(sys.executable).parent
+REPO = "local/toolhit_tiny"
+TINY = dict(image_feature_dim=32, keypoint_feature_dim=32, hidden_dim=64, num_blocks=1, time_embed_dim=16,
+            n_obs_steps=2, device="cpu")
+
+
+def features(k=7, h=8, size=32):
+    inputs = {
+        "observation.images.agentview": PolicyFeature(FeatureType.VISUAL, (3, size, size)),
+        "observation.state": PolicyFeature(FeatureType.STATE, (23,)),
+        "observation.keypoints": PolicyFeature(FeatureType.STATE, (k, 2)),
+        "observation.keypoints_future": PolicyFeature(FeatureType.STATE, (h, k, 2)),
+    }
+    return inputs, {"action": PolicyFeature(FeatureType.ACTION, (7,))}
+
+
+def make(stage="keypoints", **kw):
+    inputs, outputs = features()
+    cfg = ForgeConfig(stage=stage, input_features=inputs, output_features=outputs, **{**TINY, **kw})
+    return ForgePolicy(cfg)
+
+
+def batch(b=4, n_obs=2, size=32, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    kp = torch.rand(b, n_obs, 7, 2, generator=g) * size
+    return {
+        "observation.images.agentview": torch.rand(b, n_obs, 3, size, size, generator=g),
+        "observation.state": torch.randn(b, n_obs, 23, generator=g),
+        "observation.keypoints": kp,
+        "observation.keypoints_future": kp[:, -1:, None].repeat(1, n_obs, 8, 1, 1) + torch.arange(8.0).view(1, 1, 8, 1, 1),
+        "keypoints_future_is_pad": torch.zeros(b, 8, dtype=torch.bool),
+        "action": torch.randn(b, 8, 7, generator=g),
+        "action_is_pad": torch.zeros(b, 8, dtype=torch.bool),
+    }
+
+
+def test_shapes_and_masks(tmp_path):
+    s2 = make("keypoints")
+    data = batch()
+    loss, info = s2(data)
+    assert loss.ndim == 0 and "loss_keypoints" in info
+    plan = s2.predict_keypoints({k: v[:, -1] for k, v in data.items() if k.startswith("observation")})
+    assert plan.shape == (4, 8, 7, 2)
+    # padded future steps do not count: changing them leaves the loss unchanged
+    padded = dict(data, keypoints_future_is_pad=torch.tensor([[False] * 5 + [True] * 3] * 4))
+    torch.manual_seed(0)
+    a, _ = s2(padded)
+    changed = dict(padded, **{"observation.keypoints_future": padded["observation.keypoints_future"].clone()})
+    changed["observation.keypoints_future"][:, :, 5:] += 50.0
+    torch.manual_seed(0)
+    b, _ = s2(changed)
+    assert torch.allclose(a, b)
+
+    s2.save_pretrained(tmp_path / "s2")
+    s1 = make("actions", keypoint_model_path=str(tmp_path / "s2"))
+    loss, info = s1(data)
+    assert "loss_actions" in info
+    obs = {k: v[:, -1] for k, v in data.items() if k.startswith("observation") and "future" not in k}
+    chunk = s1.predict_action_chunk(obs)
+    assert chunk.shape == (4, 8, 7) and s1.last_keypoint_plan.shape == (4, 8, 7, 2)
+    s1.reset()
+    actions = [s1.select_action(obs) for _ in range(9)]  # one chunk of 8 queued, then a new one
+    assert all(a.shape == (4, 7) for a in actions)
+
+
+def test_variants_are_switches_of_the_same_policy(tmp_path):
+    fm = make("actions", variant="fm")
+    assert fm.keypoint_flow is None
+    data = batch()
+    fm(data)
+    obs = {k: v[:, -1] for k, v in data.items() if k.startswith("observation") and "future" not in k}
+    assert fm.predict_action_chunk(obs).shape == (4, 8, 7)
+    gt = make("actions", variant="gt_keypoints")
+    gt(data)
+    with pytest.raises(KeyError, match="needs observation.keypoints_future"):
+        gt.predict_action_chunk(obs)
+
+
+def test_loss_falls_on_a_tiny_dataset(tiny_toolhit):
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+    from lerobot.utils.feature_utils import dataset_to_policy_features
+
+    torch.manual_seed(0)
+    meta_features = dataset_to_policy_features(LeRobotDataset(REPO, root=tiny_toolhit).meta.features)
+    inputs = {k: v for k, v in meta_features.items() if v.type is not FeatureType.ACTION}
+    cfg = ForgeConfig(stage="keypoints", input_features=inputs, output_features={}, **TINY)
+    ds = LeRobotDataset(REPO, root=tiny_toolhit, delta_timestamps={
+        k: [i / 20 for i in cfg.observation_delta_indices] for k in inputs})
+    policy = ForgePolicy(cfg)
+    opt = torch.optim.AdamW(policy.parameters(), lr=2e-3)
+    loader = torch.utils.data.DataLoader(ds, batch_size=16, shuffle=True, drop_last=True)
+    losses = []
+    for _ in range(20):
+        for b in loader:
+            loss, _ = policy(b)
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            losses.append(loss.item())
+    first, last = sum(losses[:5]) / 5, sum(losses[-5:]) / 5
+    # the flow-matching loss has a floor (the noise's variance); a 25 % drop shows it learns
+    assert last < 0.75 * first, (first, last)
+
+
+def test_save_load_gives_identical_actions(tmp_path):
+    s2 = make("keypoints")
+    s2.save_pretrained(tmp_path / "s2")
+    policy = make("actions", keypoint_model_path=str(tmp_path / "s2"))
+    policy.save_pretrained(tmp_path / "s1")
+    loaded = ForgePolicy.from_pretrained(tmp_path / "s1")
+    data = batch(seed=3)
+    obs = {k: v[:, -1] for k, v in data.items() if k.startswith("observation") and "future" not in k}
+    torch.manual_seed(7)
+    a = policy.predict_action_chunk(obs)
+    policy.reset()
+    torch.manual_seed(7)
+    b = loaded.predict_action_chunk(obs)
+    assert torch.equal(a, b)
+
+
+def test_bad_inputs_name_the_flag_to_fix(tmp_path):
+    inputs, outputs = features()
+    no_kp = {k: v for k, v in inputs.items() if "keypoints" not in k}
+    with pytest.raises(ValueError, match="no observation.keypoints: build it with forge-build-sim"):
+        ForgePolicy(ForgeConfig(stage="keypoints", input_features=no_kp, output_features=outputs, **TINY))
+    with pytest.raises(ValueError, match="--policy.keypoint_model_path"):
+        ForgeConfig(stage="actions")
+    bad_k, _ = features(k=5)
+    with pytest.raises(ValueError, match="--policy.num_keypoints=5"):
+        ForgePolicy(ForgeConfig(stage="keypoints", input_features=bad_k, output_features=outputs, **TINY))
+    bad_h, _ = features(h=6)
+    with pytest.raises(ValueError, match="--policy.horizon=6"):
+        ForgePolicy(ForgeConfig(stage="keypoints", input_features=bad_h, output_features=outputs, **TINY))
+    with pytest.raises(FileNotFoundError, match="keypoint_model_path=.*has no config.json"):
+        make("actions", keypoint_model_path=str(tmp_path / "nothing"))
+    s2 = make("keypoints", n_obs_steps=3)
+    s2.save_pretrained(tmp_path / "s2")
+    with pytest.raises(ValueError, match="set --policy.n_obs_steps=3"):
+        make("actions", keypoint_model_path=str(tmp_path / "s2"))
+    with pytest.raises(ValueError, match="policy.stage='bogus'"):
+        ForgeConfig(stage="bogus")
+
+
+def test_policy_imports_without_mujoco_and_is_discovered():
+    code = (
+        "import sys\n"
+        "sys.modules['mujoco'] = None  # any import of mujoco now fails\n"
+        "import lerobot_forge.modeling_forge, lerobot_forge.processor_forge\n"
+        "assert 'gym_toolhit' not in sys.modules\n"
+        "from lerobot.configs.policies import PreTrainedConfig\n"
+        "assert 'forge' in PreTrainedConfig.get_known_choices()\n"
+        "from lerobot.policies.factory import get_policy_class\n"
+        "assert get_policy_class('forge').__name__ == 'ForgePolicy'\n"
+        "print('ok')\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr[-3000:]
+    fresh = (
+        "from lerobot.configs.policies import PreTrainedConfig\n"
+        "assert 'forge' not in PreTrainedConfig.get_known_choices()\n"
+        "from lerobot.utils.import_utils import register_third_party_plugins\n"
+        "register_third_party_plugins()\n"
+        "assert 'forge' in PreTrainedConfig.get_known_choices()\n"
+        "print('ok')\n"
+    )
+    out = subprocess.run([sys.executable, "-c", fresh], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr[-3000:]
+
+
+def run(cmd, cwd):
+    env = {**os.environ, "HF_HUB_OFFLINE": "1"}
+    proc = subprocess.run(cmd, cwd=cwd, env=env, capture_output=True, text=True, timeout=900)
+    assert proc.returncode == 0, f"{cmd[0]}:\n{proc.stdout[-2000:]}\n{proc.stderr[-4000:]}"
+
+
+@pytest.mark.slow
+def test_two_stages_through_lerobot_train_then_lerobot_eval(tiny_toolhit, tmp_path):
+    from safetensors.torch import load_file
+
+    common = [f"--dataset.repo_id={REPO}", f"--dataset.root={tiny_toolhit}", "--policy.type=forge",
+              "--policy.device=cpu", "--policy.push_to_hub=false", "--policy.hidden_dim=64",
+              "--policy.image_feature_dim=32", "--policy.keypoint_feature_dim=32", "--policy.num_blocks=1",
+              "--policy.n_obs_steps=2", "--batch_size=4", "--steps=3", "--save_freq=3", "--num_workers=0",
+              "--wandb.enable=false"]
+    run([str(BIN / "lerobot-train"), *common, "--policy.stage=keypoints", f"--output_dir={tmp_path / 's1'}"], tmp_path)
+    stage1 = tmp_path / "s1" / "checkpoints" / "last" / "pretrained_model"
+    run([str(BIN / "lerobot-train"), *common, "--policy.stage=actions", f"--policy.keypoint_model_path={stage1}",
+         f"--output_dir={tmp_path / 's2'}"], tmp_path)
+    stage2 = tmp_path / "s2" / "checkpoints" / "last" / "pretrained_model"
+    w1, w2 = load_file(str(stage1 / "model.safetensors")), load_file(str(stage2 / "model.safetensors"))
+    sys2 = [k for k in w1 if k.startswith("keypoint_flow.")]
+    assert sys2 and all(torch.equal(w1[k], w2[k]) for k in sys2), "System 2 changed during stage 2"
+    assert any(k.startswith("action_flow.") for k in w2)
+    assert json.loads((stage2 / "config.json").read_text())["stage"] == "actions"
+
+    run([str(BIN / "lerobot-eval"), f"--policy.path={stage2}", "--policy.device=cpu", "--env.type=toolhit",
+         "--env.tools=[scoop]", "--env.settings=[2]", "--env.episode_length=12", "--env.observation_height=32",
+         "--env.observation_width=32", "--eval.n_episodes=1", "--eval.batch_size=1",
+         f"--output_dir={tmp_path / 'eval'}"], tmp_path)
+    info = json.loads((tmp_path / "eval" / "eval_info.json").read_text())
+    assert info["per_task"][0]["task_group"] == "scoop" and info["overall"]["n_episodes"] == 1
