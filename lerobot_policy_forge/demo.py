@@ -1,12 +1,16 @@
 """forge-demo: the README's main job on a small embedded default.
 
-The pipeline so far, on a small embedded default:
+The whole pipeline on a small embedded default, in minutes on a CPU:
 1. build ToolHit-v0 for every tool and setting, run the scripted striker from a few seeds, save a
    short video per tool and print the success table;
-2. generate a few MPPI demonstrations of two tools with forge-build-sim into a local
-   LeRobotDataset (resumable: a rerun reuses what is there) and print the per-tool MPPI success.
+2. generate a few MPPI demonstrations of two seen tools with forge-build-sim into a local
+   LeRobotDataset (resumable: a rerun reuses what is there) and print the per-tool MPPI success;
+3. train FORGE's stage 1 (System 2) and stage 2 (System 1) briefly with lerobot-train;
+4. evaluate on an unseen tool with lerobot-eval, print its success table, and write the
+   keypoint-plan video with forge-visualize.
 
-    forge-demo [--seeds 2] [--out outputs/demo] [--size 128] [--mppi-tools hammer,book] [--mppi-episodes 2]
+    forge-demo [--seeds 2] [--out outputs/demo] [--mppi-tools hammer,tobject] [--mppi-episodes 3]
+               [--train-steps 200] [--eval-tool scoop] [--eval-episodes 2]
 """
 
 from __future__ import annotations
@@ -21,6 +25,8 @@ from tqdm import tqdm
 
 from gym_toolhit import SETTINGS, TOOLS, ToolHitEnv
 from gym_toolhit.scripted import run_strike
+
+from .visualize import quiet_video_encoder
 
 
 def draw_keypoints(frame: np.ndarray, keypoints: np.ndarray, visible: np.ndarray) -> np.ndarray:
@@ -40,8 +46,11 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--seeds", type=int, default=2, help="scripted strikes per tool and setting")
     p.add_argument("--out", type=Path, default=Path("outputs/demo"), help="where the videos go")
     p.add_argument("--size", type=int, default=128, help="agentview image size, pixels")
-    p.add_argument("--mppi-tools", default="hammer,book", help="tools for the MPPI dataset step")
-    p.add_argument("--mppi-episodes", type=int, default=2, help="MPPI demos per tool (setting 1)")
+    p.add_argument("--mppi-tools", default="hammer,tobject", help="tools for the MPPI dataset step")
+    p.add_argument("--mppi-episodes", type=int, default=3, help="MPPI demos per tool (setting 1)")
+    p.add_argument("--train-steps", type=int, default=200, help="lerobot-train steps per stage")
+    p.add_argument("--eval-tool", default="scoop", help="unseen tool for lerobot-eval")
+    p.add_argument("--eval-episodes", type=int, default=2, help="lerobot-eval episodes (setting 1)")
     args = p.parse_args(argv)
     if args.seeds < 1:
         p.error("--seeds must be >= 1")
@@ -71,6 +80,7 @@ def main(argv: list[str] | None = None) -> None:
             table[tool].append(wins / args.seeds)
             env.close()
         path = args.out / f"strike_{tool}.mp4"
+        quiet_video_encoder()
         imageio.mimsave(path, video, fps=20, codec="libx264")
 
     print(f"\nScripted strike success ({args.seeds} seeds per cell, {time.time() - start:.0f} s), videos in {args.out}/")
@@ -91,6 +101,62 @@ def main(argv: list[str] | None = None) -> None:
             print(f"{tool:<10}  {st['kept']}/{st['attempts']} = {st['success_rate']:.0%}, "
                   f"{st['seconds'] / max(st['kept'], 1):.1f} s per demo")
     print(f"LeRobotDataset: LeRobotDataset('local/toolhit_mini', root='{root}')")
+    train_and_evaluate(args, root)
+
+
+def _run(cmd: list[str], log: Path) -> None:
+    """A LeRobot CLI as a subprocess, its output to a log file; a failure names the log."""
+    import os
+    import subprocess
+    import sys
+
+    env = {**os.environ, "HF_HUB_OFFLINE": "1"}
+    with open(log, "w") as f:
+        rc = subprocess.run(cmd, stdout=f, stderr=subprocess.STDOUT, env=env).returncode
+    if rc != 0:
+        sys.exit(f"{Path(cmd[0]).name} failed (exit {rc}); see {log}")
+
+
+def train_and_evaluate(args, root: Path) -> None:
+    import json
+    import shutil
+    import sys
+
+    from lerobot_forge.presets import train_flags
+
+    from .visualize import run as visualize
+
+    bin_dir = Path(sys.executable).parent
+    runs = args.out / "runs"
+    if runs.exists():
+        shutil.rmtree(runs)  # training outputs are recreated on every demo run
+    runs.mkdir(parents=True)
+    common = [f"--dataset.repo_id=local/toolhit_mini", f"--dataset.root={root}", "--policy.type=forge",
+              "--policy.device=cpu", "--policy.push_to_hub=false", "--num_workers=0", "--wandb.enable=false",
+              *[f for f in train_flags("cpu", "keypoints") if not f.startswith(("--steps", "--batch_size"))],
+              f"--steps={args.train_steps}", "--batch_size=16", f"--save_freq={args.train_steps}",
+              f"--log_freq={max(1, args.train_steps // 4)}"]
+    for stage, extra in (("keypoints", []),
+                         ("actions", [f"--policy.keypoint_model_path={runs / 'keypoints/checkpoints/last/pretrained_model'}"])):
+        t = time.time()
+        print(f"\nlerobot-train --policy.type=forge --policy.stage={stage} ({args.train_steps} steps) ...", flush=True)
+        _run([str(bin_dir / "lerobot-train"), *common, f"--policy.stage={stage}", *extra,
+              f"--output_dir={runs / stage}"], runs / f"train_{stage}.log")
+        print(f"  done in {time.time() - t:.0f} s, log {runs / f'train_{stage}.log'}")
+    model = runs / "actions" / "checkpoints" / "last" / "pretrained_model"
+    print(f"\nlerobot-eval on the unseen {args.eval_tool} ...", flush=True)
+    _run([str(bin_dir / "lerobot-eval"), f"--policy.path={model}", "--policy.device=cpu", "--env.type=toolhit",
+          f"--env.tools=[{args.eval_tool}]", "--env.settings=[1]", "--env.observation_height=64",
+          "--env.observation_width=64", f"--eval.n_episodes={args.eval_episodes}", "--eval.batch_size=1",
+          f"--output_dir={runs / 'eval'}"], runs / "eval.log")
+    info = json.loads((runs / "eval" / "eval_info.json").read_text())
+    print(f"{'tool':<10}{'setting':>8}{'success':>9}")
+    for task in info["per_task"]:
+        succ = task["metrics"]["successes"]
+        print(f"{task['task_group']:<10}{task['task_id']:>8}{sum(succ) / len(succ):>9.2f}")
+    print(f"(a {args.train_steps}-step policy: this shows the pipeline runs, not what FORGE reaches; see docs/policy.md)")
+    res = visualize(model, args.eval_tool, 1, 0, args.out / f"keypoint_plan_{args.eval_tool}.mp4", max_steps=100)
+    print(f"keypoint-plan video: {res['video']}")
 
 
 if __name__ == "__main__":

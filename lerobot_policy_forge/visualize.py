@@ -22,6 +22,13 @@ import torch
 COLOURS = [(30, 60, 255), (255, 40, 40)] + [(40, 220, 60)] * 5  # RGB: hitting point, target, tool points
 
 
+def quiet_video_encoder() -> None:
+    """libx264 prints its statistics through PyAV's log; keep only errors."""
+    import av.logging
+
+    av.logging.set_level(av.logging.ERROR)
+
+
 def draw(frame: np.ndarray, keypoints: np.ndarray, plan: np.ndarray | None, path: list, scale: int = 4) -> np.ndarray:
     img = cv2.resize(frame, None, fx=scale, fy=scale, interpolation=cv2.INTER_NEAREST)
     s = lambda p: (int(round(p[0] * scale)), int(round(p[1] * scale)))  # noqa: E731  (pixel -> upscaled pixel)
@@ -69,6 +76,7 @@ def run(policy_path: Path, tool: str, setting: int, seed: int, out: Path, max_st
             break
     frames.append(draw(obs["pixels"]["agentview"], obs["keypoints"], plan, path))
     out.parent.mkdir(parents=True, exist_ok=True)
+    quiet_video_encoder()
     imageio.mimsave(out, frames, fps=env.metadata["render_fps"], codec="libx264")
     env.close()
     return {"success": bool(info.get("is_success")), "steps": len(frames) - 1, "video": str(out)}
