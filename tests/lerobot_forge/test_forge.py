@@ -180,6 +180,10 @@ def test_policy_imports_without_mujoco_and_is_discovered():
     )
     out = subprocess.run([sys.executable, "-c", fresh], capture_output=True, text=True, timeout=300)
     assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr[-3000:]
+    # without MuJoCo, LeRobot's discovery still registers the policy (and says why the env is missing)
+    out = subprocess.run([sys.executable, "-c", "import sys; sys.modules['mujoco'] = None\n" + fresh],
+                         capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr[-3000:]
 
 
 def run(cmd, cwd):
