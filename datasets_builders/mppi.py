@@ -19,7 +19,7 @@ import numpy as np
 from mujoco import rollout
 
 from gym_toolhit import ToolHitEnv
-from gym_toolhit.toolhit import _rot_error
+from gym_toolhit.toolhit import rotation_error
 
 
 @dataclass(frozen=True)
@@ -132,15 +132,8 @@ class MPPIPlanner:
         self.stage = 1
         self.nominal = np.zeros((self.cfg.horizon, 3))
         self.z0 = env.hit_point_world()[2]
-        r_site = d.site_xmat[env.grip_site].reshape(3, 3).copy()
-        # servo target: the tool tilted about the finger axis to the hitting point's strike pitch
-        from gym_toolhit.scripted import _axis_angle
-        from gym_toolhit.toolhit import SETTING_POSES
-        from gym_toolhit.tools import strike_pitch
-
-        grasp_pitch = np.deg2rad(SETTING_POSES[env.setting]["grasp_pitch_deg"])
-        tilt = -(strike_pitch(env.spec_tool, env.hit_index) - grasp_pitch)
-        self.goal_rot = _axis_angle(r_site[:, 1], tilt) @ r_site
+        # servo target of every stage: the tool tilted to the hitting point's strike pitch
+        self.goal_rot = env.strike_rotation()
         for dd in self._datas:
             dd.mocap_pos[:] = d.mocap_pos
             dd.mocap_quat[:] = d.mocap_quat
@@ -191,7 +184,7 @@ class MPPIPlanner:
         """Servo rotation commands (horizon, 3), in action units, extrapolated over the horizon."""
         env, c = self.env, self.cfg
         scale = env.cfg["action_scale"]["rot"]
-        err = _rot_error(self.goal_rot, env.data.site_xmat[env.grip_site])
+        err = rotation_error(self.goal_rot, env.data.site_xmat[env.grip_site])
         out = np.zeros((c.horizon, 3))
         for k in range(c.horizon):
             cmd = np.clip(c.rot_gain * err / scale, -1.0, 1.0)

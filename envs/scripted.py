@@ -5,8 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .toolhit import SETTING_POSES, ToolHitEnv, _rot_error
-from .tools import strike_pitch
+from .toolhit import ToolHitEnv, rotation_error
 
 
 class ScriptedStriker:
@@ -23,15 +22,7 @@ class ScriptedStriker:
         self.target_offset = np.array([*target_offset, 0.0])
         self.hover, self.strike_speed = hover, strike_speed
         self.phase = "tilt"
-        d = env.data
-        r_site = d.site_xmat[env.grip_site].reshape(3, 3).copy()
-        finger_axis = r_site[:, 1]
-        # tilting about the finger axis changes the tool pitch; the tool y axis is -finger axis
-        angle = -(strike_pitch(env.spec_tool, self.use_hit_index) - self._current_pitch())
-        self.goal_rot = _axis_angle(finger_axis, angle) @ r_site
-
-    def _current_pitch(self) -> float:
-        return np.deg2rad(SETTING_POSES[self.env.setting]["grasp_pitch_deg"])
+        self.goal_rot = env.strike_rotation(self.use_hit_index)
 
     def _aim_point(self) -> np.ndarray:
         env = self.env
@@ -40,7 +31,7 @@ class ScriptedStriker:
     def __call__(self) -> np.ndarray:
         env, d = self.env, self.env.data
         scale = env.cfg["action_scale"]
-        rot_err = _rot_error(self.goal_rot, d.site_xmat[env.grip_site])
+        rot_err = rotation_error(self.goal_rot, d.site_xmat[env.grip_site])
         target = env.target_top_world() + self.target_offset
         point = self._aim_point()
         above = target + np.array([0.0, 0.0, self.hover])
@@ -57,12 +48,6 @@ class ScriptedStriker:
         dpos = np.clip((goal - point) / scale["pos"], -1.0, 1.0)
         drot = np.clip(rot_err / scale["rot"], -1.0, 1.0)
         return np.concatenate([dpos, drot, [1.0]]).astype(np.float32)
-
-
-def _axis_angle(axis: np.ndarray, angle: float) -> np.ndarray:
-    axis = axis / np.linalg.norm(axis)
-    k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
-    return np.eye(3) + np.sin(angle) * k + (1 - np.cos(angle)) * k @ k
 
 
 def run_strike(env: ToolHitEnv, max_steps: int = 200, **kwargs) -> dict:

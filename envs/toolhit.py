@@ -205,7 +205,7 @@ class ToolHitEnv(gym.Env):
             d.qpos[self.arm_qadr] = q
             mujoco.mj_kinematics(m, d)
             mujoco.mj_comPos(m, d)
-            err = np.concatenate([pos - d.site_xpos[self.grip_site], _rot_error(rot, d.site_xmat[self.grip_site])])
+            err = np.concatenate([pos - d.site_xpos[self.grip_site], rotation_error(rot, d.site_xmat[self.grip_site])])
             if np.linalg.norm(err) < 1e-6:
                 break
             mujoco.mj_jacSite(m, d, jac_p, jac_r, self.grip_site)
@@ -450,10 +450,19 @@ class ToolHitEnv(gym.Env):
         finally:
             r.disable_segmentation_rendering()
 
-    # ------------------------------------------------------------------ helpers for scripts and tests
+    # ------------------------------------------------------------------ helpers for planners, scripts and tests
     def strike_pitch(self) -> float:
         """Tool pitch (rad) at which the designated hitting point is the tool's lowest point."""
         return strike_pitch(self.spec_tool, self.hit_index)
+
+    def strike_rotation(self, hit_index: int | None = None) -> np.ndarray:
+        """World rotation (3, 3) of the grip site that tilts the tool, about the finger axis, from its
+        grasp pitch to the strike pitch of candidate `hit_index` (default: the designated one)."""
+        hit_index = self.hit_index if hit_index is None else hit_index
+        r_site = self.data.site_xmat[self.grip_site].reshape(3, 3).copy()
+        grasp = np.deg2rad(SETTING_POSES[self.setting]["grasp_pitch_deg"])
+        # the tool's y axis is minus the finger axis, hence the sign
+        return axis_angle_matrix(r_site[:, 1], -(strike_pitch(self.spec_tool, hit_index) - grasp)) @ r_site
 
     def hit_point_world(self) -> np.ndarray:
         return self.data.site_xpos[self.hit_sites[self.hit_index]].copy()
@@ -488,7 +497,14 @@ class ToolHitEnv(gym.Env):
         self._np_random = state["np_random"]
 
 
-def _rot_error(goal: np.ndarray, current_flat: np.ndarray) -> np.ndarray:
+def axis_angle_matrix(axis: np.ndarray, angle: float) -> np.ndarray:
+    """Rotation matrix of `angle` radians about `axis` (Rodrigues)."""
+    axis = axis / np.linalg.norm(axis)
+    k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    return np.eye(3) + np.sin(angle) * k + (1 - np.cos(angle)) * k @ k
+
+
+def rotation_error(goal: np.ndarray, current_flat: np.ndarray) -> np.ndarray:
     """Axis-angle (world frame) rotating `current` onto `goal`."""
     err = goal @ current_flat.reshape(3, 3).T
     quat = np.zeros(4)

@@ -131,7 +131,7 @@ def train_and_evaluate(args, root: Path) -> None:
     if runs.exists():
         shutil.rmtree(runs)  # training outputs are recreated on every demo run
     runs.mkdir(parents=True)
-    common = [f"--dataset.repo_id=local/toolhit_mini", f"--dataset.root={root}", "--policy.type=forge",
+    common = ["--dataset.repo_id=local/toolhit_mini", f"--dataset.root={root}", "--policy.type=forge",
               "--policy.device=cpu", "--policy.push_to_hub=false", "--num_workers=0", "--wandb.enable=false",
               *[f for f in train_flags("cpu", "keypoints") if not f.startswith(("--steps", "--batch_size"))],
               f"--steps={args.train_steps}", "--batch_size=16", f"--save_freq={args.train_steps}",

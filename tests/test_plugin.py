@@ -80,18 +80,10 @@ def test_create_envs_is_one_group_per_tool_one_task_per_setting():
 
 
 @pytest.mark.slow
-def test_lerobot_train_then_lerobot_eval_end_to_end(tmp_path):
-    """Record 2 scripted episodes, train ACT 3 steps with lerobot-train, evaluate with lerobot-eval."""
-    from forge_datasets.recording import record_episodes
-    from gym_toolhit import ToolHitEnv
-    from gym_toolhit.scripted import ScriptedStriker
-
-    env = ToolHitEnv("hammer", 1, observation_height=64, observation_width=64)
-    ds = record_episodes(env, ScriptedStriker, "local/toolhit_tiny", tmp_path / "data", seeds=[0, 1])
-    env.close()
-    assert ds.num_episodes == 2
-
-    run([str(BIN / "lerobot-train"), "--dataset.repo_id=local/toolhit_tiny", f"--dataset.root={tmp_path / 'data'}",
+def test_lerobot_train_then_lerobot_eval_end_to_end(tiny_toolhit, tmp_path):
+    """A LeRobot baseline (ACT, offline backbone) trained 3 steps with lerobot-train on a real ToolHit
+    dataset, then evaluated with lerobot-eval --env.type=toolhit: one task group per tool, one task per setting."""
+    run([str(BIN / "lerobot-train"), "--dataset.repo_id=local/toolhit_tiny", f"--dataset.root={tiny_toolhit}",
          "--policy.type=act", "--policy.pretrained_backbone_weights=null", "--policy.chunk_size=8",
          "--policy.n_action_steps=8", "--policy.dim_model=64", "--policy.dim_feedforward=128",
          "--policy.n_encoder_layers=1", "--policy.n_decoder_layers=1", "--policy.device=cpu",
@@ -100,7 +92,7 @@ def test_lerobot_train_then_lerobot_eval_end_to_end(tmp_path):
     model = tmp_path / "train" / "checkpoints" / "last" / "pretrained_model"
     run([str(BIN / "lerobot-eval"), f"--policy.path={model}", "--policy.device=cpu", "--env.type=toolhit",
          "--env.tools=[book,scoop]", "--env.settings=[1,3]", "--env.episode_length=6",
-         "--env.observation_height=64", "--env.observation_width=64", "--eval.n_episodes=1",
+         "--env.observation_height=32", "--env.observation_width=32", "--eval.n_episodes=1",
          "--eval.batch_size=1", f"--output_dir={tmp_path / 'eval'}"], cwd=tmp_path)
     info = json.loads((tmp_path / "eval" / "eval_info.json").read_text())
     assert [(t["task_group"], t["task_id"]) for t in info["per_task"]] == [("book", 1), ("book", 3), ("scoop", 1), ("scoop", 3)]

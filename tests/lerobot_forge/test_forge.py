@@ -168,8 +168,7 @@ def test_policy_imports_without_mujoco_and_is_discovered():
         "assert get_policy_class('forge').__name__ == 'ForgePolicy'\n"
         "print('ok')\n"
     )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
-    assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr[-3000:]
+    python_ok(code)
     fresh = (
         "from lerobot.configs.policies import PreTrainedConfig\n"
         "assert 'forge' not in PreTrainedConfig.get_known_choices()\n"
@@ -178,11 +177,14 @@ def test_policy_imports_without_mujoco_and_is_discovered():
         "assert 'forge' in PreTrainedConfig.get_known_choices()\n"
         "print('ok')\n"
     )
-    out = subprocess.run([sys.executable, "-c", fresh], capture_output=True, text=True, timeout=300)
-    assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr[-3000:]
+    python_ok(fresh)
     # without MuJoCo, LeRobot's discovery still registers the policy (and says why the env is missing)
-    out = subprocess.run([sys.executable, "-c", "import sys; sys.modules['mujoco'] = None\n" + fresh],
-                         capture_output=True, text=True, timeout=300)
+    python_ok("import sys; sys.modules['mujoco'] = None\n" + fresh)
+
+
+def python_ok(code: str) -> None:
+    """Run `code` in a fresh interpreter; it must print 'ok'."""
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr[-3000:]
 
 
