@@ -2,9 +2,10 @@
 
     python benchmarks/policy_speed.py [--root DIR --repo-id ID] [--batch 64] [--out benchmarks/results/policy_speed.json]
 
-Without --root it builds a 2-episode 128x128 ToolHit dataset first (forge-build-sim). Latency: mean
-time of a select_action call that computes a new chunk ("per chunk") and of all calls ("per step",
-amortised over n_action_steps). Training: forward + backward + AdamW step on batches of `--batch`
+Without --root it builds a 2-episode 128x128 ToolHit dataset first (forge-build-sim). Latency of
+select_action (with the policy's processors), one observation at a time as lerobot-eval calls it:
+"per step" is the mean over all calls, "per chunk" that amortised over the n_action_steps calls one
+chunk serves (per step x n_action_steps), "max call" the slowest single call. Training: forward + backward + AdamW step on batches of `--batch`
 taken from the dataset by LeRobot's own loader (delta timestamps of each policy), excluding the data
 loading, which is reported apart (decoded samples/s with each policy's observation window).
 LeRobot 0.6.1 defaults for the baselines, offline ResNet18 (no pretrained weights); diffusion with DDIM-10.
@@ -84,21 +85,21 @@ def measure(name, cfg, root, repo_id, batch_size, chunks, train_steps):
     frame = meta_ds[0]
     obs = {k: v.unsqueeze(0) for k, v in frame.items() if k.startswith("observation") and "future" not in k}
     steps = chunks * cfg.n_action_steps
-    per_call, chunk_calls = [], []
+    per_call = []
     with torch.no_grad():
         policy.select_action(pre(dict(obs)))  # warm-up
         policy.reset()
-        for i in range(steps):
+        for _ in range(steps):
             t = time.perf_counter()
             post(policy.select_action(pre(dict(obs))))
-            dt = time.perf_counter() - t
-            per_call.append(dt)
-            if i % cfg.n_action_steps == 0:
-                chunk_calls.append(dt)
-    res = {"per_chunk_ms": 1000 * sum(chunk_calls) / len(chunk_calls), "per_step_ms": 1000 * sum(per_call) / len(per_call),
+            per_call.append(time.perf_counter() - t)
+    per_step = sum(per_call) / len(per_call)
+    res = {"per_chunk_ms": 1000 * per_step * cfg.n_action_steps, "per_step_ms": 1000 * per_step,
+           "max_call_ms": 1000 * max(per_call), "n_action_steps": cfg.n_action_steps,
            "train_samples_per_s": train_sps, "data_samples_per_s": 1.0 / load_s, "batch": n,
            "params_M": sum(p.numel() for p in policy.parameters()) / 1e6}
     print(f"{name:14s} chunk {res['per_chunk_ms']:9.1f} ms  step {res['per_step_ms']:8.1f} ms  "
+          f"max call {res['max_call_ms']:8.1f} ms  "
           f"train {train_sps:7.1f} samples/s  data {res['data_samples_per_s']:6.1f} samples/s  "
           f"{res['params_M']:.1f}M params", flush=True)
     return res
