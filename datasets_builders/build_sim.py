@@ -199,7 +199,8 @@ class SimBuilder:
 
         if self.tmp.exists():
             shutil.rmtree(self.tmp)  # a killed assembly: redo it from the kept attempts
-        ds = LeRobotDataset.create(repo_id=self.repo_id, fps=20, features=features(self.image_size),
+        ds = LeRobotDataset.create(repo_id=self.repo_id, fps=ToolHitEnv.metadata["render_fps"],
+                                   features=features(self.image_size),
                                    root=self.tmp, robot_type="panda", use_videos=True)
         episodes_meta, ranges = [], {}
         try:
