@@ -81,11 +81,16 @@ class ToolHitEnvConfig(EnvConfig):
         }
 
     def create_envs(self, n_envs: int, use_async_envs: bool = False) -> dict[str, dict[int, gym.vector.VectorEnv]]:
-        """{tool: {setting: VectorEnv of n_envs}}, the paper's Table 1 layout."""
-        import gym_toolhit  # noqa: F401  (registers the id in spawned workers too)
+        """{tool: {setting: VectorEnv of n_envs}}, the paper's Table 1 layout.
 
-        env_cls = gym.vector.AsyncVectorEnv if (use_async_envs and n_envs > 1) else gym.vector.SyncVectorEnv
-        extra = {"context": "forkserver"} if env_cls is gym.vector.AsyncVectorEnv else {}
+        Asynchronous envs are created lazily, one task's workers at a time (LeRobot's own
+        `_LazyAsyncVectorEnv`, as for LIBERO and Meta-World): 9 tasks x n_envs MuJoCo workers at once
+        would not fit in memory."""
+        import gym_toolhit  # noqa: F401  (registers the id in spawned workers too)
+        from lerobot.envs.utils import _LazyAsyncVectorEnv
+
+        is_async = use_async_envs and n_envs > 1
+        spaces = None
         out: dict[str, dict[int, gym.vector.VectorEnv]] = {}
         for tool in self.tools:
             out[tool] = {}
@@ -96,5 +101,10 @@ class ToolHitEnvConfig(EnvConfig):
                     ))
                     for _ in range(n_envs)
                 ]
-                out[tool][setting] = env_cls(fns, autoreset_mode=gym.vector.AutoresetMode.SAME_STEP, **extra)
+                if is_async:
+                    vec = _LazyAsyncVectorEnv(fns, *(spaces or (None, None, None)))
+                    spaces = (vec.observation_space, vec.action_space, vec.metadata)
+                else:
+                    vec = gym.vector.SyncVectorEnv(fns, autoreset_mode=gym.vector.AutoresetMode.SAME_STEP)
+                out[tool][setting] = vec
         return out

@@ -22,7 +22,7 @@ set -x
 rm -rf "$OUT/eval"
 "$BIN/lerobot-eval" --policy.path="$OUT/stage2/checkpoints/last/pretrained_model" --policy.device=cpu \
   --env.type=toolhit --env.tools='[scoop,shoe,book]' --env.settings='[1,2,3]' \
-  --eval.n_episodes="$EPISODES" --eval.batch_size=5 --output_dir="$OUT/eval" > "$OUT/eval.log" 2>&1
+  --eval.n_episodes="$EPISODES" --eval.batch_size=5 --eval.use_async_envs=false --output_dir="$OUT/eval" > "$OUT/eval.log" 2>&1
 set +x
 "$PYTHON_BIN" - "$OUT/eval/eval_info.json" <<'PY'
 import json, sys

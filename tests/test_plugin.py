@@ -77,6 +77,12 @@ def test_create_envs_is_one_group_per_tool_one_task_per_setting():
     for group in envs.values():
         for v in group.values():
             v.close()
+    # lerobot-eval's default (async): workers start only when a task is evaluated
+    lazy = ToolHitEnvConfig(tools=["scoop"], settings=[1, 3], obs_type="agent_pos").create_envs(2, use_async_envs=True)
+    assert lazy["scoop"][3]._env is None
+    obs, _ = lazy["scoop"][3].reset(seed=[0, 1])
+    assert obs["keypoints"].shape == (2, 7, 2) and lazy["scoop"][1]._env is None
+    lazy["scoop"][3].close()
 
 
 @pytest.mark.slow
