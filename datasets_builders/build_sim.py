@@ -115,6 +115,7 @@ class SimBuilder:
     def check_outputs(self) -> bool:
         """True if the dataset is already complete; raises BuildError on conflicting outputs."""
         manifest_path = self.work / "manifest.json"
+        old: dict = {}
         if manifest_path.exists():
             try:
                 old = json.loads(manifest_path.read_text())
@@ -128,8 +129,7 @@ class SimBuilder:
                     f"or choose a new --root"
                 )
         if self.root.exists():
-            done = manifest_path.exists() and json.loads(manifest_path.read_text()).get("complete")
-            if not done:
+            if not old.get("complete"):
                 raise BuildError(
                     f"--root {self.root} exists and is not a finished forge-build-sim dataset; choose a new "
                     f"--root or delete it"

@@ -374,9 +374,8 @@ class ToolHitEnv(gym.Env):
         """(7, 3) metres: hitting point, target point (cube top centre), 5 tool keypoints."""
         d = self.data
         tool_pos, tool_rot = d.xpos[self.tool_body], d.xmat[self.tool_body].reshape(3, 3)
-        target = d.mocap_pos[self.target_mocap] + np.array([0.0, 0.0, self.cfg["target_half_size"]])
         hit = d.site_xpos[self.hit_sites[self.hit_index]]
-        return np.vstack([hit, target, tool_pos + self.tool_keypoints_local @ tool_rot.T])
+        return np.vstack([hit, self.target_top_world(), tool_pos + self.tool_keypoints_local @ tool_rot.T])
 
     def _keypoints(self) -> tuple[np.ndarray, np.ndarray]:
         m, d = self.model, self.data
@@ -451,10 +450,6 @@ class ToolHitEnv(gym.Env):
             r.disable_segmentation_rendering()
 
     # ------------------------------------------------------------------ helpers for planners, scripts and tests
-    def strike_pitch(self) -> float:
-        """Tool pitch (rad) at which the designated hitting point is the tool's lowest point."""
-        return strike_pitch(self.spec_tool, self.hit_index)
-
     def strike_rotation(self, hit_index: int | None = None) -> np.ndarray:
         """World rotation (3, 3) of the grip site that tilts the tool, about the finger axis, from its
         grasp pitch to the strike pitch of candidate `hit_index` (default: the designated one)."""
@@ -468,7 +463,8 @@ class ToolHitEnv(gym.Env):
         return self.data.site_xpos[self.hit_sites[self.hit_index]].copy()
 
     def target_top_world(self) -> np.ndarray:
-        return self.keypoints_world()[1].copy()
+        """The target point: the cube's top-face centre, metres."""
+        return self.data.mocap_pos[self.target_mocap] + np.array([0.0, 0.0, self.cfg["target_half_size"]])
 
     # ------------------------------------------------------------------ pickling
     def __getstate__(self):
