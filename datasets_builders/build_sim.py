@@ -45,12 +45,9 @@ class BuildError(RuntimeError):
     """A problem with the inputs or the output folders; the message says what to do."""
 
 
-def features(image_size: int) -> dict:
+def keypoint_features() -> dict:
+    """FORGE's keypoint features, the same in the sim and the real-data builders."""
     return {
-        "observation.images.agentview": {
-            "dtype": "video", "shape": (image_size, image_size, 3), "names": ["height", "width", "channels"],
-        },
-        "observation.state": {"dtype": "float32", "shape": (AGENT_POS_DIM,), "names": None},
         "observation.keypoints": {"dtype": "float32", "shape": (N_KEYPOINTS, 2), "names": ["keypoint", "xy"]},
         "observation.keypoints_visible": {"dtype": "float32", "shape": (N_KEYPOINTS,), "names": None},
         "observation.keypoints_future": {
@@ -58,7 +55,20 @@ def features(image_size: int) -> dict:
         },
         # not an observation.* key: a training mask, never normalised or fed to a policy as state
         "keypoints_future_is_pad": {"dtype": "bool", "shape": (HORIZON,), "names": None},
-        "action": {"dtype": "float32", "shape": (7,), "names": ["dx", "dy", "dz", "rx", "ry", "rz", "gripper"]},
+    }
+
+
+ACTION_FEATURE = {"dtype": "float32", "shape": (7,), "names": ["dx", "dy", "dz", "rx", "ry", "rz", "gripper"]}
+
+
+def features(image_size: int) -> dict:
+    return {
+        "observation.images.agentview": {
+            "dtype": "video", "shape": (image_size, image_size, 3), "names": ["height", "width", "channels"],
+        },
+        "observation.state": {"dtype": "float32", "shape": (AGENT_POS_DIM,), "names": None},
+        **keypoint_features(),
+        "action": ACTION_FEATURE,
         "tool_index": {"dtype": "int64", "shape": (1,), "names": None},  # index into TOOLS
         "setting": {"dtype": "int64", "shape": (1,), "names": None},
         "hit_index": {"dtype": "int64", "shape": (1,), "names": None},  # candidate hitting point of the tool
@@ -79,7 +89,7 @@ def group_seed(tool: str, setting: int, attempt: int) -> int:
     return (zlib.crc32(f"{tool}/{setting}".encode()) % 10_000) * 100_000 + attempt
 
 
-def _write_json_atomic(path: Path, obj) -> None:
+def write_json_atomic(path: Path, obj) -> None:
     tmp = path.with_name(path.name + f".tmp{os.getpid()}")
     tmp.write_text(json.dumps(obj))
     os.replace(tmp, path)
@@ -144,7 +154,7 @@ class SimBuilder:
         self.work.mkdir(parents=True, exist_ok=True)
         mp = self.work / "manifest.json"
         if not mp.exists():
-            _write_json_atomic(mp, {**self.manifest, "complete": False})
+            write_json_atomic(mp, {**self.manifest, "complete": False})
         stats = {}
         for tool in self.tools:
             for setting in self.settings:
@@ -175,7 +185,7 @@ class SimBuilder:
                 t = time.perf_counter()
                 rec = plan_episode(env, group_seed(tool, setting, n), planner=planner)
                 rec.update(attempt=n, seconds=time.perf_counter() - t)
-                _write_json_atomic(gdir / f"attempt_{n:05d}.json", rec)
+                write_json_atomic(gdir / f"attempt_{n:05d}.json", rec)
                 attempts.append(rec)
                 kept += rec["success"]
                 bar.update(int(rec["success"]))
@@ -228,7 +238,7 @@ class SimBuilder:
             "seen_tools": [t for t in SEEN_TOOLS if t in ranges],
         }, indent=1))
         os.replace(self.tmp, self.root)
-        _write_json_atomic(self.work / "manifest.json", {**self.manifest, "complete": True})
+        write_json_atomic(self.work / "manifest.json", {**self.manifest, "complete": True})
 
     def _write_episode(self, ds, env: ToolHitEnv, rec: dict) -> None:
         obs, _ = env.reset(seed=rec["seed"])

@@ -1,0 +1,321 @@
+"""Readers for the recording shapes `forge-convert-real` takes, all to one `RawEpisode`, and the
+conversion of absolute end-effector targets to ToolHit's delta actions.
+
+Every problem is a `ConvertError` whose one line names the episode and the field."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .build_sim import BuildError
+
+FORMATS = ("hdf5", "folder", "lerobot")
+# observation.state: these fields, concatenated (robomimic's robot0_* names without the prefix);
+# on a Franka they are 7 + 7 + 3 + 4 + 2 = 23 numbers, the layout of ToolHit's agent_pos
+DEFAULT_STATE_KEYS = ("joint_pos", "joint_vel", "eef_pos", "eef_quat", "gripper_qpos")
+TABLE_SUFFIXES = (".npz", ".parquet", ".csv")
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
+
+
+class ConvertError(BuildError):
+    """A problem with one episode's input or with the arguments; the message names both and the fix."""
+
+
+@dataclass
+class RawEpisode:
+    name: str  # the key annotations use: demo_N (HDF5), the folder name, episode_NNNNNN (LeRobot)
+    frames: np.ndarray  # (T, H, W, 3) uint8 RGB
+    fields: dict[str, np.ndarray]  # state fields and actions, each (T, d)
+    fps: float
+    task: str | None = None
+
+
+# ---------------------------------------------------------------------------------------- video
+def read_video(path: Path, episode: str) -> np.ndarray:
+    import av
+
+    try:
+        with av.open(str(path)) as c:
+            frames = [f.to_ndarray(format="rgb24") for f in c.decode(video=0)]
+    except Exception as e:  # noqa: BLE001 - PyAV raises many kinds; all mean the same to the user
+        raise ConvertError(f"episode {episode}: video {path} is unreadable ({type(e).__name__}: {e}); "
+                           f"re-encode it (e.g. ffmpeg -i IN -c:v libx264 OUT.mp4)") from None
+    if not frames:
+        raise ConvertError(f"episode {episode}: video {path} has no frames")
+    return np.stack(frames)
+
+
+def read_image_folder(path: Path, episode: str) -> np.ndarray:
+    import cv2
+
+    files = sorted(p for p in path.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
+    if not files:
+        raise ConvertError(f"episode {episode}: image folder {path} has no {'/'.join(IMAGE_SUFFIXES)} files")
+    frames = []
+    for p in files:
+        img = cv2.imread(str(p), cv2.IMREAD_COLOR)
+        if img is None:
+            raise ConvertError(f"episode {episode}: image {p} is unreadable")
+        frames.append(img[..., ::-1])
+    if len({f.shape for f in frames}) > 1:
+        raise ConvertError(f"episode {episode}: images in {path} differ in size")
+    return np.stack(frames)
+
+
+# ---------------------------------------------------------------------------------------- tables
+def read_table(path: Path, episode: str) -> dict[str, np.ndarray]:
+    """npz: one array per field; parquet / CSV: a column per field, or `<field>_<i>` columns for a
+    vector field (parquet list columns also work)."""
+    try:
+        if path.suffix == ".npz":
+            with np.load(path, allow_pickle=False) as z:
+                return {k: np.asarray(z[k]) for k in z.files}
+        import pandas as pd
+
+        df = pd.read_parquet(path) if path.suffix == ".parquet" else pd.read_csv(path)
+    except Exception as e:  # noqa: BLE001
+        raise ConvertError(f"episode {episode}: table {path} is unreadable ({type(e).__name__}: {e})") from None
+    out: dict[str, np.ndarray] = {}
+    groups: dict[str, list[tuple[int, str]]] = {}
+    for col in df.columns:
+        base, _, idx = str(col).rpartition("_")
+        if base and idx.isdigit():
+            groups.setdefault(base, []).append((int(idx), col))
+        else:
+            values = df[col].to_numpy()
+            out[str(col)] = np.stack(values) if values.dtype == object else values
+    for base, cols in groups.items():
+        out[base] = np.stack([df[c].to_numpy() for _, c in sorted(cols)], axis=1)
+    return out
+
+
+# ---------------------------------------------------------------------------------------- readers
+def _fields_2d(fields: dict, episode: str) -> dict[str, np.ndarray]:
+    out = {}
+    for k, v in fields.items():
+        v = np.asarray(v)
+        if v.dtype.kind not in "fiub":
+            raise ConvertError(f"episode {episode}: field {k} is not numeric (dtype {v.dtype})")
+        out[k] = v.reshape(len(v), -1).astype(np.float64) if v.ndim else v
+    return out
+
+
+def list_hdf5(path: Path, camera: str, fps: float | None):
+    """robomimic / robosuite: data/demo_N/{obs/<camera>_image, obs/robot0_<field>, actions}; the
+    control rate from data.attrs['env_args'] (env_kwargs.control_freq) unless --fps is given."""
+    import h5py
+
+    try:
+        f = h5py.File(path, "r")
+    except OSError as e:
+        raise ConvertError(f"--input {path} is not a readable HDF5 file ({e})") from None
+    with f:
+        if "data" not in f:
+            raise ConvertError(f"--input {path}: no 'data' group (robomimic layout: data/demo_N/...)")
+        if fps is None:
+            try:
+                fps = float(json.loads(f["data"].attrs["env_args"])["env_kwargs"]["control_freq"])
+            except (KeyError, TypeError, ValueError, json.JSONDecodeError):
+                raise ConvertError(f"--input {path}: fps missing (no data.attrs['env_args'] with "
+                                   f"env_kwargs.control_freq); pass --fps") from None
+        names = sorted(f["data"].keys(), key=lambda n: (len(n), n))  # demo_2 before demo_10
+
+    def load(name: str) -> RawEpisode:
+        with h5py.File(path, "r") as f:
+            g = f["data"][name]
+            if "obs" not in g:
+                raise ConvertError(f"episode {name}: field obs missing (robomimic layout: data/{name}/obs/...)")
+            obs = g["obs"]
+            key = f"{camera}_image"
+            if key not in obs:
+                raise ConvertError(f"episode {name}: field obs/{key} missing (cameras: "
+                                   f"{sorted(k[:-6] for k in obs if k.endswith('_image'))}); pass --camera")
+            frames = np.asarray(obs[key][()])
+            fields = {k.removeprefix("robot0_"): obs[k][()] for k in obs if not k.endswith("_image")}
+            fields.update({k: g[k][()] for k in g if k != "obs" and isinstance(g[k], h5py.Dataset)})
+        if frames.ndim != 4 or frames.shape[-1] != 3 or frames.dtype != np.uint8:
+            raise ConvertError(f"episode {name}: field obs/{key} is {frames.dtype} {frames.shape}, expected uint8 "
+                               f"(T, H, W, 3)")
+        return RawEpisode(name, frames, _fields_2d(fields, name), fps)
+
+    return [(n, lambda n=n: load(n)) for n in names]
+
+
+def list_folder(path: Path, camera: str, fps: float | None):
+    """INPUT/<episode>/{<camera>.mp4 | <camera>/*.png, data.<npz|parquet|csv>}, fps from --fps,
+    INPUT/info.json {"fps": N} or the table's `timestamp` field (seconds)."""
+    if not path.is_dir():
+        raise ConvertError(f"--input {path} is not a folder (--format folder: one sub-folder per episode)")
+    info_fps = None
+    if (path / "info.json").exists():
+        try:
+            info_fps = json.loads((path / "info.json").read_text()).get("fps")
+        except json.JSONDecodeError as e:
+            raise ConvertError(f"{path / 'info.json'} is not valid JSON ({e})") from None
+    episodes = sorted(p for p in path.iterdir() if p.is_dir() and not p.name.startswith("."))
+    if not episodes:
+        raise ConvertError(f"--input {path} has no episode folders")
+
+    def load(ep: Path) -> RawEpisode:
+        name = ep.name
+        if (ep / f"{camera}.mp4").exists():
+            frames = read_video(ep / f"{camera}.mp4", name)
+        elif (ep / camera).is_dir():
+            frames = read_image_folder(ep / camera, name)
+        else:
+            raise ConvertError(f"episode {name}: field {camera} missing (no {camera}.mp4 or {camera}/ in {ep}); "
+                               f"pass --camera")
+        tables = [ep / f"data{s}" for s in TABLE_SUFFIXES if (ep / f"data{s}").exists()]
+        if len(tables) != 1:
+            raise ConvertError(f"episode {name}: expected one of data.npz, data.parquet, data.csv in {ep}, "
+                               f"found {[t.name for t in tables] or 'none'}")
+        fields = _fields_2d(read_table(tables[0], name), name)
+        ep_fps = fps or info_fps
+        if "timestamp" in fields:
+            ts = fields["timestamp"].ravel()
+            if len(ts) > 1:
+                dt = np.diff(ts)
+                if np.any(dt <= 0):
+                    raise ConvertError(f"episode {name}: field timestamp is not increasing")
+                if ep_fps is None:
+                    ep_fps = 1.0 / float(np.median(dt))
+                elif abs(np.median(dt) * ep_fps - 1.0) > 0.1:
+                    raise ConvertError(f"episode {name}: field timestamp steps {np.median(dt):.4f} s, not 1/fps "
+                                       f"= {1 / ep_fps:.4f} s; fix --fps or info.json")
+        if ep_fps is None:
+            raise ConvertError(f"episode {name}: fps missing (no --fps, no fps in {path / 'info.json'}, no "
+                               f"timestamp field); pass --fps")
+        return RawEpisode(name, frames, fields, float(ep_fps))
+
+    return [(ep.name, lambda ep=ep: load(ep)) for ep in episodes]
+
+
+def list_lerobot(path: Path, camera: str, fps: float | None):
+    """A LeRobotDataset (v3) at --input: observation.images.<camera>, observation.state, action."""
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset, LeRobotDatasetMetadata
+
+    if not (path / "meta" / "info.json").exists():
+        raise ConvertError(f"--input {path} is not a LeRobotDataset (no meta/info.json)")
+    repo_id = f"local/{path.name}"
+    meta = LeRobotDatasetMetadata(repo_id, root=path)
+    key = f"observation.images.{camera}"
+    if key not in meta.features:
+        cams = [k.removeprefix("observation.images.") for k in meta.camera_keys]
+        raise ConvertError(f"--input {path}: field {key} missing (cameras: {cams}); pass --camera")
+    if "observation.keypoints" in meta.features:
+        raise ConvertError(f"--input {path} already has observation.keypoints; nothing to add")
+    if fps is not None and abs(fps - meta.fps) > 1e-6:
+        raise ConvertError(f"--fps {fps:g} disagrees with the dataset's fps {meta.fps}; leave --fps out")
+    holder: dict = {}
+
+    def load(ep: int) -> RawEpisode:
+        if "ds" not in holder:
+            holder["ds"] = LeRobotDataset(repo_id, root=path)
+        ds = holder["ds"]
+        lo, hi = int(ds.meta.episodes["dataset_from_index"][ep]), int(ds.meta.episodes["dataset_to_index"][ep])
+        frames, fields, task = [], {}, None
+        for i in range(lo, hi):
+            item = ds[i]
+            frames.append((item[key].permute(1, 2, 0).numpy() * 255.0 + 0.5).astype(np.uint8))
+            for k in ("observation.state", "action"):
+                if k in item:
+                    fields.setdefault(k, []).append(item[k].numpy())
+            task = item.get("task", task)
+        return RawEpisode(f"episode_{ep:06d}", np.stack(frames), {k: np.stack(v) for k, v in fields.items()},
+                          float(meta.fps), task)
+
+    return [(f"episode_{ep:06d}", lambda ep=ep: load(ep)) for ep in range(meta.total_episodes)]
+
+
+LISTERS = {"hdf5": list_hdf5, "folder": list_folder, "lerobot": list_lerobot}
+
+
+def open_input(fmt: str, path: Path, camera: str, fps: float | None):
+    """-> (number of episodes, [(name, load)]): `load()` reads one episode, so a resumed run and
+    the assembly read only what they need."""
+    if fmt not in LISTERS:
+        raise ConvertError(f"--format {fmt!r}: choose one of {', '.join(FORMATS)}")
+    if not Path(path).exists():
+        raise ConvertError(f"--input {path} does not exist")
+    if fps is not None and fps <= 0:
+        raise ConvertError(f"--fps {fps:g}: must be > 0")
+    episodes = LISTERS[fmt](Path(path), camera, fps)
+    return len(episodes), episodes
+
+
+# ---------------------------------------------------------------------------------------- actions
+def state_and_actions(ep: RawEpisode, fmt: str, state_keys, action_key: str, convention: str,
+                      pos_scale: float, rot_scale: float) -> tuple[np.ndarray, np.ndarray]:
+    """observation.state (T, D) and ToolHit actions (T, 7) of one episode, lengths checked against
+    the video."""
+    t_len = len(ep.frames)
+    if fmt == "lerobot":
+        state_keys, action_key = ("observation.state",), "action"
+
+    def field(name: str, width: int | None = None) -> np.ndarray:
+        if name not in ep.fields:
+            raise ConvertError(f"episode {ep.name}: field {name} missing (has {sorted(ep.fields)})")
+        v = ep.fields[name]
+        if len(v) != t_len:
+            raise ConvertError(f"episode {ep.name}: field {name} has {len(v)} rows but the video has {t_len} frames")
+        if width is not None and v.shape[1] != width:
+            raise ConvertError(f"episode {ep.name}: field {name} has {v.shape[1]} columns, expected {width}")
+        if not np.all(np.isfinite(v)):
+            raise ConvertError(f"episode {ep.name}: field {name} contains NaN or inf")
+        return v
+
+    state = np.concatenate([field(k) for k in state_keys], axis=1)
+    if convention == "delta":
+        actions = field(action_key, 7)
+    elif convention == "absolute":
+        actions = absolute_to_delta(field(action_key, 8), field("eef_pos", 3), field("eef_quat", 4), pos_scale, rot_scale)
+    else:
+        raise ConvertError(f"--action-convention {convention!r}: choose delta or absolute")
+    return state.astype(np.float32), actions.astype(np.float32)
+
+
+def quat_to_matrix(q: np.ndarray) -> np.ndarray:
+    """(N, 4) quaternions (w, x, y, z) -> (N, 3, 3)"""
+    q = q / np.linalg.norm(q, axis=1, keepdims=True)
+    w, x, y, z = q.T
+    return np.stack([
+        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
+        np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
+        np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1),
+    ], axis=1)
+
+
+def matrix_to_rotvec(r: np.ndarray) -> np.ndarray:
+    """(N, 3, 3) -> (N, 3) axis * angle, angle in [0, pi]"""
+    cos = np.clip((np.trace(r, axis1=1, axis2=2) - 1.0) / 2.0, -1.0, 1.0)
+    angle = np.arccos(cos)
+    vee = np.stack([r[:, 2, 1] - r[:, 1, 2], r[:, 0, 2] - r[:, 2, 0], r[:, 1, 0] - r[:, 0, 1]], -1)
+    sin = np.sin(angle)
+    small = sin < 1e-6
+    axis = vee / np.where(small, 1.0, 2.0 * sin)[:, None]
+    out = axis * angle[:, None]
+    out[small & (angle < 1.0)] = 0.5 * vee[small & (angle < 1.0)]  # near 0: first order
+    for i in np.flatnonzero(small & (angle >= 1.0)):  # near pi: the axis from the symmetric part
+        b = (r[i] + np.eye(3)) / 2.0
+        k = int(np.argmax(np.diag(b)))
+        axis_i = b[:, k] / np.sqrt(max(b[k, k], 1e-12))
+        out[i] = axis_i * angle[i]
+    return out
+
+
+def absolute_to_delta(targets: np.ndarray, eef_pos: np.ndarray, eef_quat: np.ndarray, pos_scale: float = 0.05,
+                      rot_scale: float = 0.5) -> np.ndarray:
+    """Absolute end-effector targets (T, 8) = [x, y, z, qw, qx, qy, qz, g] (metres, world frame;
+    g in [0, 1], 1 = closed, as DROID's gripper_position) and the measured pose at each frame ->
+    ToolHit actions (T, 7): [(p* - p) / pos_scale, log(R* R^T) / rot_scale, 2 g - 1], clipped to
+    [-1, 1]. This is the inverse of ToolHit's controller, which moves the grip site by
+    action[:3] * 0.05 m and rotates it by action[3:6] * 0.5 rad about world axes per step."""
+    dpos = (targets[:, :3] - eef_pos) / pos_scale
+    r_goal, r_now = quat_to_matrix(targets[:, 3:7]), quat_to_matrix(eef_quat)
+    drot = matrix_to_rotvec(r_goal @ np.transpose(r_now, (0, 2, 1))) / rot_scale
+    grip = 2.0 * np.clip(targets[:, 7:8], 0.0, 1.0) - 1.0
+    return np.clip(np.concatenate([dpos, drot, grip], axis=1), -1.0, 1.0)
