@@ -7,10 +7,12 @@ npz episodes with first-frame annotations taken from the simulator (whole pixels
 clicks), converted by forge-convert-real with its defaults (GrabCut mask, farthest point sampling,
 Lucas-Kanade), and compared with the ground truth (forge_datasets.export_sim.tracking_errors):
 - pipeline: the converted dataset's 7 keypoints, each against the true motion of its own point;
-- tracker: the tracker alone, started from the env's exact keypoints, against the env's keypoints;
+- tracker: the tracker alone, started from the env's exact keypoints (with the same mask), against
+  the env's keypoints;
 - mask IoU of the GrabCut tool mask against the segmentation render, and how many of the 5 tool
   keypoints landed on the true tool (the others, e.g. on a finger, are left out of the pipeline errors).
-Errors in pixels of the --image-size image, over frames where the point is truly visible.
+Errors in pixels of the --image-size image, over frames where the point is truly visible. Run twice:
+annotations with the hitting and target point only, and with one more click on the tool.
 """
 
 from __future__ import annotations
@@ -30,7 +32,7 @@ import numpy as np  # noqa: E402
 
 from forge_datasets.convert_real import RealConverter  # noqa: E402
 from forge_datasets.export_sim import export, record_episodes, tracking_errors  # noqa: E402
-from forge_datasets.keypoints2d import LKTracker, grabcut_mask  # noqa: E402
+from forge_datasets.keypoints2d import LKTracker  # noqa: E402
 from forge_datasets.real_io import open_input  # noqa: E402
 from gym_toolhit import SETTINGS, TOOLS  # noqa: E402
 
@@ -47,10 +49,21 @@ def main() -> None:
     args = p.parse_args()
 
     eps = record_episodes(TOOLS, SETTINGS, args.episodes, args.image_size)
+    result = {"image_size": args.image_size, "episodes": len(eps), "frames": int(sum(len(e.actions) for e in eps)),
+              "machine": platform.processor() or platform.machine(), "cpus": os.cpu_count()}
+    for clicks in (0, 1):
+        print(f"\nannotations: hitting point, target point and {clicks} click(s) on the tool")
+        result[f"tool_clicks_{clicks}"] = run(eps, clicks)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(result, indent=1))
+    print(f"wrote {args.out}")
+
+
+def run(eps, clicks: int) -> dict:
     rows, pipe_all, trk_all = [], [], []
     with tempfile.TemporaryDirectory() as tmp:
         inp = Path(tmp) / "episodes"
-        ann = export("folder", inp, eps)
+        ann = export("folder", inp, eps, tool_clicks=clicks)
         conv = RealConverter(inp, "folder", ann, Path(tmp) / "out", "local/tracking_accuracy")
         _, listing = open_input("folder", inp, "agentview", None)
         t0 = time.perf_counter()
@@ -63,32 +76,29 @@ def main() -> None:
                 mask = np.unpackbits(z["mask"])[: int(np.prod(z["mask_shape"]))].reshape(z["mask_shape"]).astype(bool)
             pipe, on_tool = tracking_errors(e, kps)
             frames = decoded[e.name]
-            tr, _ = LKTracker().track(frames, e.keypoints[0], grabcut_mask(frames[0], e.keypoints[0, 0], e.keypoints[0, 1]))
+            tr, _ = LKTracker().track(frames, e.keypoints[0], mask)
             trk = np.linalg.norm(tr - e.keypoints, axis=-1)[e.visible > 0]
             iou = float((mask & e.tool_mask).sum() / max((mask | e.tool_mask).sum(), 1))
-            rows.append({"episode": e.name, "frames": len(frames), "mask_iou": iou, "tool_keypoints_on_tool": int(on_tool.sum()),
-                         "pipeline": stats(pipe), "tracker": stats(trk)})
+            rows.append({"episode": e.name, "frames": len(frames), "mask_iou": iou,
+                         "tool_keypoints_on_tool": int(on_tool.sum()), "pipeline": stats(pipe), "tracker": stats(trk)})
             pipe_all.append(pipe)
             trk_all.append(trk)
-            print(f"{e.name:16s} T={len(frames):3d} mask IoU {iou:.2f}  pipeline mean {pipe.mean():5.2f} "
-                  f"p95 {np.percentile(pipe, 95):5.2f} px  tracker mean {trk.mean():5.2f} p95 {np.percentile(trk, 95):5.2f} px")
+            print(f"{e.name:16s} T={len(frames):3d} mask IoU {iou:.2f} on tool {on_tool.sum()}/5  pipeline mean "
+                  f"{pipe.mean():5.2f} p95 {np.percentile(pipe, 95):5.2f} px  tracker mean {trk.mean():5.2f} "
+                  f"p95 {np.percentile(trk, 95):5.2f} px")
     frames_total = sum(r["frames"] for r in rows)
-    result = {
-        "image_size": args.image_size, "episodes": len(rows), "frames": frames_total,
+    out = {
         "pipeline": stats(np.concatenate(pipe_all)), "tracker": stats(np.concatenate(trk_all)),
         "mask_iou_mean": float(np.mean([r["mask_iou"] for r in rows])),
         "tool_keypoints_on_tool": sum(r["tool_keypoints_on_tool"] for r in rows), "tool_keypoints": 5 * len(rows),
-        "keypoint_seconds_per_frame": seconds / frames_total,
-        "per_episode": rows, "machine": platform.processor() or platform.machine(), "cpus": os.cpu_count(),
+        "keypoint_seconds_per_frame": seconds / frames_total, "per_episode": rows,
     }
-    print(f"\nALL {len(rows)} episodes, {frames_total} frames at {args.image_size} px: pipeline mean "
-          f"{result['pipeline']['mean_px']:.2f} p95 {result['pipeline']['p95_px']:.2f} px; tracker alone mean "
-          f"{result['tracker']['mean_px']:.2f} p95 {result['tracker']['p95_px']:.2f} px; mask IoU "
-          f"{result['mask_iou_mean']:.2f}; tool keypoints on the true tool {result['tool_keypoints_on_tool']}/"
-          f"{result['tool_keypoints']}; {1000 * result['keypoint_seconds_per_frame']:.1f} ms per frame")
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(result, indent=1))
-    print(f"wrote {args.out}")
+    print(f"ALL {len(rows)} episodes, {frames_total} frames: pipeline mean {out['pipeline']['mean_px']:.2f} p95 "
+          f"{out['pipeline']['p95_px']:.2f} px; tracker alone mean {out['tracker']['mean_px']:.2f} p95 "
+          f"{out['tracker']['p95_px']:.2f} px; mask IoU {out['mask_iou_mean']:.2f}; tool keypoints on the true tool "
+          f"{out['tool_keypoints_on_tool']}/{out['tool_keypoints']}; "
+          f"{1000 * out['keypoint_seconds_per_frame']:.1f} ms per frame (decode + mask + track)")
+    return out
 
 
 if __name__ == "__main__":

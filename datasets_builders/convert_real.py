@@ -197,11 +197,11 @@ class RealConverter:
     # ------------------------------------------------------------------ phase 1: keypoints
     def _models(self):
         if self._masker is None:
-            if self.mask == "sam2":
-                self._masker = Sam2Masker(*self.sam2)
-            else:
-                self._masker = grabcut_mask
-            self._tracker = CoTracker(self.cotracker_hub) if self.tracker == "cotracker" else LKTracker()
+            try:
+                self._masker = Sam2Masker(*self.sam2) if self.mask == "sam2" else grabcut_mask
+                self._tracker = CoTracker(self.cotracker_hub) if self.tracker == "cotracker" else LKTracker()
+            except ImportError as e:
+                raise ConvertError(str(e)) from None
         return self._masker, self._tracker
 
     def _cache(self, name: str) -> Path:
@@ -244,14 +244,17 @@ class RealConverter:
             stale.unlink()  # an episode killed while being written
         annotations = load_annotations(self.annotations_path)
         base = self.annotations_path.resolve().parent
-        done = 0
+        done, first = 0, None
         bar = tqdm(episodes, desc="keypoints", unit="ep")
         for name, load in bar:
             cache = self._cache(name)
             ep = load()
             ann = annotation_for(annotations, name, ep.frames.shape[1:3], base)
-            state_and_actions(ep, self.fmt, self.state_keys, self.action_key, self.action_convention,
-                              self.pos_scale, self.rot_scale)  # validate now, not after an hour of tracking
+            # validate everything now, not after an hour of tracking
+            state, _ = state_and_actions(ep, self.fmt, self.state_keys, self.action_key, self.action_convention,
+                                         self.pos_scale, self.rot_scale)
+            first = first or {"fps": ep.fps, "state_dim": state.shape[1], "image_hw": ep.frames.shape[1:3], "first": name}
+            self._check_consistent(first, name, ep, state, ep.frames if self.image_size is None else None)
             if len(ep.frames) < 2:
                 raise ConvertError(f"episode {name}: field {self.camera} has {len(ep.frames)} frame; need >= 2")
             key = _annotation_key(ann)
@@ -296,7 +299,7 @@ class RealConverter:
                                                robot_type="franka", use_videos=True,
                                                features=self.features(frames.shape[1:3], state.shape[1]))
                     meta = {"fps": ep.fps, "state_dim": state.shape[1], "image_hw": frames.shape[1:3], "first": name}
-                self._check_consistent(meta, name, ep, state, frames)
+                self._check_consistent(meta, name, ep, state, frames)  # checked in phase 1 already
                 ann = cached[name]["annotation"]
                 future, pad = future_keypoints(kps)
                 task = ann.get("task") or ep.task or f"Strike the target point with the hitting point of the {ann['tool']}."
@@ -347,8 +350,8 @@ class RealConverter:
         if state.shape[1] != meta["state_dim"]:
             raise ConvertError(f"episode {name}: observation.state has {state.shape[1]} numbers, episode "
                                f"{meta['first']} {meta['state_dim']}")
-        if frames.shape[1:3] != meta["image_hw"]:
-            raise ConvertError(f"episode {name}: field {name} frames are {frames.shape[2]}x{frames.shape[1]}, episode "
+        if frames is not None and frames.shape[1:3] != meta["image_hw"]:
+            raise ConvertError(f"episode {name}: frames are {frames.shape[2]}x{frames.shape[1]}, episode "
                                f"{meta['first']}'s {meta['image_hw'][1]}x{meta['image_hw'][0]}; pass --image-size")
 
     # ------------------------------------------------------------------ hub

@@ -162,11 +162,17 @@ def _render_depth(env: ToolHitEnv) -> np.ndarray:
         r.disable_depth_rendering()
 
 
-def annotations(episodes: list[SimEpisode]) -> dict:
-    """The annotation file a person would write: first-frame hitting and target point, whole pixels."""
-    return {"episodes": {e.name: {"hit_point": np.round(e.keypoints[0, 0]).tolist(),
-                                  "target_point": np.round(e.keypoints[0, 1]).tolist(),
-                                  "tool": e.tool, "pattern": e.setting} for e in episodes}}
+def annotations(episodes: list[SimEpisode], tool_clicks: int = 0) -> dict:
+    """The annotation file a person would write: first-frame hitting and target point, whole pixels;
+    with `tool_clicks`, that many more clicks on the tool (`tool_points`, GrabCut seeds), taken from
+    the env's own tool keypoints (farthest from the hitting point first)."""
+    out = {}
+    for e in episodes:
+        out[e.name] = {"hit_point": np.round(e.keypoints[0, 0]).tolist(),
+                       "target_point": np.round(e.keypoints[0, 1]).tolist(), "tool": e.tool, "pattern": e.setting}
+        if tool_clicks:
+            out[e.name]["tool_points"] = np.round(e.keypoints[0, 2 : 2 + tool_clicks]).tolist()
+    return {"episodes": out}
 
 
 def write_video(path: Path, frames: np.ndarray, fps: int) -> None:
@@ -269,8 +275,9 @@ def write_lerobot(root: Path, episodes: list[SimEpisode], repo_id: str = "local/
         ds.finalize()
 
 
-def export(fmt: str, out: Path, episodes: list[SimEpisode], **kwargs) -> Path:
-    """Write `episodes` in `fmt` at `out`, and the annotation file next to it; returns the annotation path."""
+def export(fmt: str, out: Path, episodes: list[SimEpisode], tool_clicks: int = 0, **kwargs) -> Path:
+    """Write `episodes` in `fmt` at `out`, and the annotation file next to it (`OUT.annotations.json`,
+    see `annotations`); returns the annotation path."""
     out = Path(out)
     if fmt == "hdf5":
         write_hdf5(out, episodes, **kwargs)
@@ -283,7 +290,7 @@ def export(fmt: str, out: Path, episodes: list[SimEpisode], **kwargs) -> Path:
         names = [f"episode_{i:06d}" for i in range(len(episodes))]
     else:
         raise ValueError(f"unknown format {fmt!r}: choose from {FORMATS}")
-    ann = annotations(episodes)
+    ann = annotations(episodes, tool_clicks)
     ann["episodes"] = {n: ann["episodes"][e.name] for n, e in zip(names, episodes, strict=True)}
     path = out.with_name(out.name + ".annotations.json")
     path.write_text(json.dumps(ann, indent=1))
@@ -300,10 +307,11 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--episodes", type=int, default=1, help="per tool and setting")
     p.add_argument("--image-size", type=int, default=128)
     p.add_argument("--table", choices=TABLES, default="npz", help="folder format: the state/action table")
+    p.add_argument("--tool-clicks", type=int, default=0, help="extra clicks on the tool in the annotations")
     args = p.parse_args(argv)
     tools = list(TOOLS) if args.tools == "all" else args.tools.split(",")
     eps = record_episodes(tools, [int(s) for s in args.settings.split(",")], args.episodes, args.image_size)
-    ann = export(args.format, args.out, eps, **({"table": args.table} if args.format == "folder" else {}))
+    ann = export(args.format, args.out, eps, args.tool_clicks, **({"table": args.table} if args.format == "folder" else {}))
     gt = args.out.with_name(args.out.name + ".groundtruth.npz")
     np.savez_compressed(gt, names=np.array([e.name for e in eps]),
                         **{f"{e.name}/{k}": getattr(e, k) for e in eps for k in ("keypoints", "visible", "tool_mask", "depth",

@@ -67,6 +67,7 @@ def _grabcut(image, hit_px, target_px, iters, extra_foreground, up: int) -> np.n
     for p in [hit_px, *([] if extra_foreground is None else np.asarray(extra_foreground) * up)]:
         m[_disk((h, w), p, max(1.5, 0.015 * size))] = cv2.GC_FGD
     bgd, fgd = np.zeros((1, 65)), np.zeros((1, 65))
+    cv2.setRNGSeed(0)  # GrabCut's colour models start from k-means on OpenCV's global RNG: same input, same mask
     cv2.grabCut(np.ascontiguousarray(image[..., ::-1]), m, None, bgd, fgd, iters, cv2.GC_INIT_WITH_MASK)
     fg = ((m == cv2.GC_FGD) | (m == cv2.GC_PR_FGD)).astype(np.uint8)
     _, labels = cv2.connectedComponents(fg, connectivity=8)
@@ -253,7 +254,12 @@ class CoTracker:
         import torch
 
         self.torch, self.device = torch, device
-        self.model = torch.hub.load(hub_dir, "cotracker3_offline", source="local").to(device).eval()
+        try:
+            self.model = torch.hub.load(hub_dir, "cotracker3_offline", source="local").to(device).eval()
+        except (ImportError, FileNotFoundError, OSError) as e:
+            raise ImportError(f"--tracker cotracker: could not load CoTracker3 from {hub_dir} ({e}); clone "
+                              f"facebookresearch/co-tracker there, pip install 'lerobot_policy_forge[cotracker]' "
+                              f"and put scaled_offline.pth in torch's hub cache") from None
 
     def track(self, frames: np.ndarray, points: np.ndarray, tool_mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         torch = self.torch

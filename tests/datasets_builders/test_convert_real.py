@@ -1,0 +1,346 @@
+"""forge-convert-real on real rendered video: ToolHit episodes written as robomimic HDF5, episode folders
+(MP4 or PNG + npz / parquet / CSV) and a LeRobotDataset, converted and checked against the simulator."""
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+from forge_datasets.build_sim import HORIZON
+from forge_datasets.convert_real import RealConverter, load_annotations, main
+from forge_datasets.export_sim import export, record_episodes, tracking_errors, write_table
+from forge_datasets.real_io import absolute_to_delta, open_input
+
+REPO = "local/franka_test"
+BIN = Path(sys.executable).parent
+SIZE = 96
+
+
+@pytest.fixture(scope="module")
+def episodes():
+    """Two real scripted ToolHit episodes with the camera on (hammer and book, setting 1)."""
+    return record_episodes(["hammer", "book"], [1], 1, SIZE)
+
+
+def write(fmt, where: Path, eps, **kw) -> tuple[Path, Path]:
+    """`eps` in shape `fmt`, annotated with the hitting point, the target point and one click on the
+    tool (the hammer's hitting point is next to the fingers: from that click alone GrabCut takes the
+    fingers for the tool; benchmarks/tracking_accuracy.py measures both ways)."""
+    inp = where / {"hdf5": "demos.hdf5", "folder": "episodes", "lerobot": "raw_lerobot"}[fmt]
+    return inp, export(fmt, inp, eps, tool_clicks=1, **kw)
+
+
+def convert(fmt, inp, ann, root, *extra):
+    main(["--input", str(inp), "--format", fmt, "--annotations", str(ann), "--root", str(root), "--repo-id", REPO, *extra])
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    return LeRobotDataset(REPO, root=root)
+
+
+def columns(ds, key):
+    return np.stack([np.asarray(x) for x in ds.hf_dataset[key]])
+
+
+@pytest.fixture(scope="module")
+def converted(episodes, tmp_path_factory):
+    """The HDF5 shape converted once; reused by the tests that only read the result."""
+    tmp = tmp_path_factory.mktemp("conv")
+    inp, ann = write("hdf5", tmp, episodes)
+    return convert("hdf5", inp, ann, tmp / "out"), tmp
+
+
+SHAPES = {
+    "hdf5": ("hdf5", {}),
+    "folder-mp4-npz": ("folder", {"table": "npz"}),
+    "folder-png-parquet": ("folder", {"table": "parquet", "images": "png"}),
+    "folder-mp4-csv": ("folder", {"table": "csv"}),
+    "lerobot": ("lerobot", {}),
+}
+
+
+@pytest.mark.parametrize("shape", list(SHAPES))
+def test_each_input_shape_converts_and_tracks_the_true_motion(shape, episodes, tmp_path):
+    fmt, kw = SHAPES[shape]
+    inp, ann = write(fmt, tmp_path, episodes, **kw)
+    ds = convert(fmt, inp, ann, tmp_path / "out")
+    assert ds.num_episodes == 2 and len(ds) == sum(len(e.actions) for e in episodes)
+    f = ds.meta.features
+    assert f["observation.images.agentview"]["shape"] == (SIZE, SIZE, 3)
+    assert f["observation.keypoints"]["shape"] == (7, 2)
+    assert f["observation.keypoints_future"]["shape"] == (HORIZON, 7, 2)
+    assert f["observation.state"]["shape"] == (23,) and f["action"]["shape"] == (7,)
+    item = ds[0]
+    assert item["observation.images.agentview"].shape == (3, SIZE, SIZE)
+    # folder episodes are sorted by name (book before hammer); the others keep the recording order
+    order = sorted(episodes, key=lambda e: e.name) if fmt == "folder" else episodes
+    kps, ep_index = columns(ds, "observation.keypoints"), columns(ds, "episode_index").ravel()
+    future, pad = columns(ds, "observation.keypoints_future"), columns(ds, "keypoints_future_is_pad")
+    all_errors = []
+    for i, e in enumerate(order):
+        sel = ep_index == i
+        np.testing.assert_allclose(columns(ds, "action")[sel], e.actions, atol=1e-6)
+        np.testing.assert_allclose(columns(ds, "observation.state")[sel], e.agent_pos, atol=1e-6)
+        k = kps[sel]
+        # the annotated first frame is where the person clicked
+        np.testing.assert_allclose(k[0, :2], np.round(e.keypoints[0, :2]), atol=1e-4)
+        for t in range(len(k)):
+            idx = np.minimum(np.arange(t + 1, t + 1 + HORIZON), len(k) - 1)
+            np.testing.assert_array_equal(future[sel][t], k[idx])
+            np.testing.assert_array_equal(pad[sel][t], np.arange(t + 1, t + 1 + HORIZON) >= len(k))
+        errors, on_tool = tracking_errors(e, k)
+        assert on_tool.sum() >= 3, f"{e.name}: only {on_tool.sum()} of 5 tool keypoints on the true tool"
+        all_errors.append(errors)
+    errors = np.concatenate(all_errors)
+    print(f"{shape}: mean {errors.mean():.2f} px, p95 {np.percentile(errors, 95):.2f} px over {errors.size}")
+    assert errors.mean() < 3.0 and np.percentile(errors, 95) < 9.0
+    meta = [json.loads(x) for x in (tmp_path / "out" / "meta" / "forge_real_episodes.jsonl").read_text().splitlines()]
+    assert [m["tool"] for m in meta] == [e.tool for e in order]
+
+
+def test_absolute_targets_convert_back_to_the_recorded_deltas(episodes, tmp_path):
+    inp, ann = write("hdf5", tmp_path, episodes)
+    ds = convert("hdf5", inp, ann, tmp_path / "out", "--action-convention", "absolute", "--action-key", "actions_abs")
+    np.testing.assert_allclose(columns(ds, "action"), np.concatenate([e.actions for e in episodes]), atol=1e-4)
+
+
+def test_absolute_to_delta_is_the_controllers_inverse():
+    rng = np.random.default_rng(0)
+    pos, quat = rng.normal(size=(50, 3)), rng.normal(size=(50, 4))
+    quat /= np.linalg.norm(quat, axis=1, keepdims=True)
+    zero = absolute_to_delta(np.hstack([pos, quat, np.ones((50, 1))]), pos, quat)
+    np.testing.assert_allclose(zero, np.hstack([np.zeros((50, 6)), np.ones((50, 1))]), atol=1e-6)
+    # 90 degrees about world z, 1 cm up, gripper open -> [0, 0, 0.2, 0, 0, (pi/2)/0.5 clipped to 1, -1]
+    target = np.array([[0.0, 0.0, 0.01, np.cos(np.pi / 4), 0.0, 0.0, np.sin(np.pi / 4), 0.0]])
+    out = absolute_to_delta(target, np.zeros((1, 3)), np.array([[1.0, 0, 0, 0]]), 0.05, 2.0)
+    np.testing.assert_allclose(out, [[0, 0, 0.2, 0, 0, np.pi / 4, -1.0]], atol=1e-6)
+
+
+def test_other_image_size_scales_the_keypoints(episodes, tmp_path):
+    inp, ann = write("hdf5", tmp_path, episodes)
+    small = convert("hdf5", inp, ann, tmp_path / "small", "--image-size", "48")
+    assert small.meta.features["observation.images.agentview"]["shape"] == (48, 48, 3)
+    np.testing.assert_allclose(columns(small, "observation.keypoints")[0, :2], np.round(episodes[0].keypoints[0, :2]) / 2,
+                               atol=1e-4)
+
+
+def test_rerun_resumes_and_redoes_only_what_changed(episodes, tmp_path):
+    inp, ann = write("folder", tmp_path, episodes)
+    root = tmp_path / "out"
+    conv = RealConverter(inp, "folder", ann, root, REPO)
+    _, listing = open_input("folder", inp, "agentview", None)
+    conv.track(listing[:1])  # killed after the first episode
+    first = conv._cache(listing[0][0])
+    stamp = first.stat().st_mtime_ns
+    (first.parent / "x.npz.tmp123.npz").write_bytes(b"half")  # an episode killed while being written
+    (tmp_path / "out.tmp").mkdir()  # an assembly killed half-way
+    (tmp_path / "out.tmp" / "junk").write_text("x")
+    assert not root.exists()
+    ds = convert("folder", inp, ann, root)
+    assert ds.num_episodes == 2 and len(ds) == sum(len(e.actions) for e in episodes)
+    assert first.stat().st_mtime_ns == stamp, "a finished episode was tracked again"
+    assert not (tmp_path / "out.tmp").exists() and not list(first.parent.glob("*.tmp*"))
+    # a complete dataset: the rerun is a no-op; a corrected annotation redoes only its episode
+    convert("folder", inp, ann, root)
+    data = json.loads(ann.read_text())
+    name = listing[1][0]
+    data["episodes"][name]["hit_point"][0] += 1
+    ann.write_text(json.dumps(data))
+    shutil.rmtree(root)
+    conv.work.joinpath("manifest.json").write_text(json.dumps({**conv.manifest, "complete": False}))
+    second = conv._cache(name)
+    stamp2 = second.stat().st_mtime_ns
+    convert("folder", inp, ann, root)
+    assert first.stat().st_mtime_ns == stamp and second.stat().st_mtime_ns != stamp2
+
+
+def error_of(argv, capsys) -> str:
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    assert exc.value.code == 2
+    lines = [x for x in capsys.readouterr().err.replace("\r", "\n").splitlines() if "forge-convert-real" in x]
+    assert len(lines) == 1 and lines[0].startswith("forge-convert-real: error: "), lines  # tqdm's bar aside
+    return lines[0]
+
+
+def test_malformed_inputs_give_one_line_errors_naming_episode_and_field(episodes, tmp_path, capsys):
+    def run(fmt, inp, ann, name):
+        root = tmp_path / f"out_{name}"
+        err = error_of(["--input", str(inp), "--format", fmt, "--annotations", str(ann), "--root", str(root),
+                        "--repo-id", REPO], capsys)
+        assert not root.exists() and not root.with_name(root.name + ".tmp").exists(), "half-written output"
+        return err
+
+    # missing key
+    d = tmp_path / "missing"
+    d.mkdir()
+    inp, ann = write("hdf5", d, episodes)
+    with h5py.File(inp, "a") as f:
+        del f["data/demo_1/obs/robot0_eef_pos"]
+    assert "episode demo_1: field eef_pos missing" in run("hdf5", inp, ann, "missing")
+    # mismatched lengths
+    d = tmp_path / "lengths"
+    d.mkdir()
+    inp, ann = write("folder", d, episodes)
+    ep = sorted(inp.iterdir())[0]
+    table = dict(np.load(ep / "data.npz"))
+    table["actions"] = table["actions"][:-1]
+    write_table(ep / "data.npz", table)
+    err = run("folder", inp, ann, "lengths")
+    assert f"episode {ep.name}: field actions has" in err and "frames" in err
+    # unreadable video
+    d = tmp_path / "video"
+    d.mkdir()
+    inp, ann = write("folder", d, episodes)
+    ep = sorted(inp.iterdir())[1]
+    (ep / "agentview.mp4").write_bytes(b"\x00not a video" * 100)
+    assert f"episode {ep.name}: video" in run("folder", inp, ann, "video")
+    # annotation outside the image
+    d = tmp_path / "outside"
+    d.mkdir()
+    inp, ann = write("hdf5", d, episodes)
+    data = json.loads(ann.read_text())
+    data["episodes"]["demo_0"]["target_point"] = [SIZE + 5, 10]
+    ann.write_text(json.dumps(data))
+    err = run("hdf5", inp, ann, "outside")
+    assert "episode demo_0: annotation target_point" in err and "outside" in err
+    # fps missing: no info.json and no timestamps
+    d = tmp_path / "fps"
+    d.mkdir()
+    inp, ann = write("folder", d, episodes, with_fps=False)
+    for ep in inp.iterdir():
+        table = dict(np.load(ep / "data.npz"))
+        del table["timestamp"]
+        write_table(ep / "data.npz", table)
+    err = run("folder", inp, ann, "fps")
+    assert "fps missing" in err and "episode" in err
+    d = tmp_path / "fps_h5"
+    d.mkdir()
+    inp, ann = write("hdf5", d, episodes, with_fps=False)
+    err = run("hdf5", inp, ann, "fps_h5")
+    assert "fps missing" in err and "control_freq" in err and "--fps" in err
+    # an episode nobody annotated
+    data = json.loads(ann.read_text())
+    del data["episodes"]["demo_1"]
+    ann.write_text(json.dumps(data))
+    err = error_of(["--input", str(inp), "--format", "hdf5", "--annotations", str(ann), "--root", str(tmp_path / "o"),
+                    "--repo-id", REPO, "--fps", "20"], capsys)
+    assert "episode demo_1: no annotation" in err
+
+
+def test_conflicting_outputs_and_missing_extras_are_refused(converted, capsys, tmp_path):
+    ds, tmp = converted
+    inp, ann = tmp / "demos.hdf5", tmp / "demos.hdf5.annotations.json"
+    base = ["--input", str(inp), "--format", "hdf5", "--annotations", str(ann), "--repo-id", REPO]
+    assert "other camera" in error_of([*base, "--root", str(tmp / "out"), "--camera", "wrist"], capsys)
+    assert "other tracker" in error_of([*base, "--root", str(tmp / "out"), "--tracker", "cotracker",
+                                        "--cotracker-hub", str(tmp_path)], capsys)
+    (tmp_path / "taken").mkdir()
+    assert "not a finished forge-convert-real dataset" in error_of([*base, "--root", str(tmp_path / "taken")], capsys)
+    assert "--sam2-checkpoint" in error_of([*base, "--root", str(tmp_path / "s"), "--mask", "sam2"], capsys)
+    assert "sam2" in error_of([*base, "--root", str(tmp_path / "s2"), "--mask", "sam2", "--sam2-checkpoint", "x.pt",
+                               "--sam2-config", "c.yaml"], capsys).lower()
+
+
+def test_first_frame_pngs_and_template_for_annotating(episodes, tmp_path, capsys):
+    import cv2
+
+    inp, _ = write("hdf5", tmp_path, episodes)
+    main(["--input", str(inp), "--format", "hdf5", "--first-frames", str(tmp_path / "frames")])
+    pngs = sorted((tmp_path / "frames").glob("*.png"))
+    assert [p.stem for p in pngs] == ["demo_0", "demo_1"]
+    img = cv2.imread(str(pngs[0]))
+    assert min(img.shape[:2]) >= 512  # enlarged so the grid labels are legible
+    template = json.loads((tmp_path / "frames" / "annotations_template.json").read_text())
+    assert sorted(template["episodes"]) == ["demo_0", "demo_1"]
+    # the template is the schema --annotations reads; unfilled, it says what is missing
+    ann = tmp_path / "frames" / "annotations_template.json"
+    assert load_annotations(ann)["demo_0"]["hit_point"] is None
+    err = error_of(["--input", str(inp), "--format", "hdf5", "--annotations", str(ann), "--root", str(tmp_path / "o"),
+                    "--repo-id", REPO], capsys)
+    assert "episode demo_0: annotation hit_point missing" in err
+
+
+def test_csv_annotations_with_a_glob(episodes, tmp_path):
+    inp, ann = write("folder", tmp_path, episodes)
+    data = json.loads(ann.read_text())["episodes"]
+    rows = ["episode,hit_x,hit_y,target_x,target_y,tool,pattern"]
+    for name, a in data.items():  # one exact row, and a glob for the other
+        key = name if name.startswith("book") else "hammer_*"
+        rows.append(f"{key},{a['hit_point'][0]},{a['hit_point'][1]},{a['target_point'][0]},{a['target_point'][1]},"
+                    f"{a['tool']},2")
+    csv_path = tmp_path / "ann.csv"
+    csv_path.write_text("\n".join(rows) + "\n")
+    ds = convert("folder", inp, csv_path, tmp_path / "out")
+    assert set(columns(ds, "setting").ravel()) == {2}
+    tools = json.loads((tmp_path / "out" / "meta" / "forge_real.json").read_text())["tools"]
+    assert tools == ["book", "hammer"] and set(columns(ds, "tool_index").ravel()) == {0, 1}
+
+
+@pytest.mark.slow
+def test_forge_stage1_trains_on_the_converted_dataset(converted, tmp_path):
+    ds, tmp = converted
+    env = {**os.environ, "HF_HUB_OFFLINE": "1"}
+    proc = subprocess.run(
+        [str(BIN / "lerobot-train"), f"--dataset.repo_id={REPO}", f"--dataset.root={tmp / 'out'}", "--policy.type=forge",
+         "--policy.stage=keypoints", "--policy.device=cpu", "--policy.push_to_hub=false", "--policy.hidden_dim=64",
+         "--policy.image_feature_dim=32", "--policy.keypoint_feature_dim=32", "--policy.num_blocks=1",
+         "--policy.n_obs_steps=2", "--batch_size=4", "--steps=2", "--save_freq=2", "--num_workers=0",
+         f"--output_dir={tmp_path / 's1'}", "--wandb.enable=false"],
+        cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-4000:]
+    assert (tmp_path / "s1" / "checkpoints" / "last" / "pretrained_model" / "model.safetensors").exists()
+
+
+def test_push_to_hub_uploads_with_a_dataset_card(converted, monkeypatch):
+    ds, tmp = converted
+    calls, cards = [], []
+
+    class FakeApi:
+        def __getattr__(self, name):
+            return lambda *a, **k: calls.append((name, a, k))
+
+    monkeypatch.setattr("lerobot.datasets.lerobot_dataset.HfApi", FakeApi)
+    monkeypatch.setattr("huggingface_hub.DatasetCard.push_to_hub", lambda self, **k: cards.append((str(self), k)))
+    RealConverter(tmp / "demos.hdf5", "hdf5", tmp / "demos.hdf5.annotations.json", tmp / "out", REPO).push_to_hub(private=True)
+    assert [c[0] for c in calls][:2] == ["create_repo", "upload_folder"]
+    assert calls[0][2]["repo_id"] == REPO and calls[0][2]["private"] is True
+    assert Path(calls[1][2]["folder_path"]) == tmp / "out"
+    text, kwargs = cards[0]
+    assert kwargs["repo_id"] == REPO
+    for needle in ("FORGE", "forge-convert-real", "observation.keypoints_future", "hammer", "Lucas-Kanade", "real-robot"):
+        assert needle in text
+
+
+def test_killed_conversion_resumes_without_loss_or_duplicates(tmp_path):
+    import signal
+    import time
+
+    eps = record_episodes(["book", "shoe", "scoop"], [1, 2], 1, 64)
+    inp, ann = write("folder", tmp_path, eps)
+    root = tmp_path / "out"
+    cmd = [str(BIN / "forge-convert-real"), "--input", str(inp), "--format", "folder", "--annotations", str(ann),
+           "--root", str(root), "--repo-id", REPO]
+    env = {**os.environ, "HF_HUB_OFFLINE": "1"}
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    cache = tmp_path / "out.build" / "episodes"
+    deadline = time.time() + 300
+    while time.time() < deadline and not (cache.exists() and list(cache.glob("*.npz"))) and proc.poll() is None:
+        time.sleep(0.01)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    done = {p.name: p.stat().st_mtime_ns for p in cache.glob("*.npz")}
+    assert 1 <= len(done) < len(eps), f"killed too late to test a resume: {sorted(done)}"
+    assert not root.exists()
+    rerun = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=600)
+    assert rerun.returncode == 0, rerun.stderr[-3000:]
+    assert all((cache / n).stat().st_mtime_ns == t for n, t in done.items()), "finished episodes were redone"
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    ds = LeRobotDataset(REPO, root=root)
+    assert ds.num_episodes == len(eps) and len(ds) == sum(len(e.actions) for e in eps)
