@@ -8,7 +8,7 @@ clicks), converted by forge-convert-real with its defaults (GrabCut mask, farthe
 Lucas-Kanade), and compared with the ground truth (forge_datasets.export_sim.tracking_errors):
 - pipeline: the converted dataset's 7 keypoints, each against the true motion of its own point;
 - tracker: the tracker alone, started from the env's exact keypoints (with the same mask), against
-  the env's keypoints;
+  the env's keypoints; and, as an ablation, without the corners that carry the tool's rigid motion;
 - mask IoU of the GrabCut tool mask against the segmentation render, and how many of the 5 tool
   keypoints landed on the true tool (the others, e.g. on a finger, are left out of the pipeline errors).
 Errors in pixels of the --image-size image, over frames where the point is truly visible. Run twice:
@@ -32,7 +32,7 @@ import numpy as np  # noqa: E402
 
 from forge_datasets.convert_real import RealConverter  # noqa: E402
 from forge_datasets.export_sim import export, record_episodes, tracking_errors  # noqa: E402
-from forge_datasets.keypoints2d import LKTracker  # noqa: E402
+from forge_datasets.keypoints2d import LKConfig, LKTracker  # noqa: E402
 from forge_datasets.real_io import open_input  # noqa: E402
 from gym_toolhit import SETTINGS, TOOLS  # noqa: E402
 
@@ -60,7 +60,7 @@ def main() -> None:
 
 
 def run(eps, clicks: int) -> dict:
-    rows, pipe_all, trk_all = [], [], []
+    rows, pipe_all, trk_all, no_support = [], [], [], []
     with tempfile.TemporaryDirectory() as tmp:
         inp = Path(tmp) / "episodes"
         ann = export("folder", inp, eps, tool_clicks=clicks)
@@ -78,6 +78,8 @@ def run(eps, clicks: int) -> dict:
             frames = decoded[e.name]
             tr, _ = LKTracker().track(frames, e.keypoints[0], mask)
             trk = np.linalg.norm(tr - e.keypoints, axis=-1)[e.visible > 0]
+            tr0, _ = LKTracker(LKConfig(support_points=0)).track(frames, e.keypoints[0], mask)
+            no_support.append(np.linalg.norm(tr0 - e.keypoints, axis=-1)[e.visible > 0])
             iou = float((mask & e.tool_mask).sum() / max((mask | e.tool_mask).sum(), 1))
             rows.append({"episode": e.name, "frames": len(frames), "mask_iou": iou,
                          "tool_keypoints_on_tool": int(on_tool.sum()), "pipeline": stats(pipe), "tracker": stats(trk)})
@@ -89,13 +91,15 @@ def run(eps, clicks: int) -> dict:
     frames_total = sum(r["frames"] for r in rows)
     out = {
         "pipeline": stats(np.concatenate(pipe_all)), "tracker": stats(np.concatenate(trk_all)),
+        "tracker_without_support_corners": stats(np.concatenate(no_support)),
         "mask_iou_mean": float(np.mean([r["mask_iou"] for r in rows])),
         "tool_keypoints_on_tool": sum(r["tool_keypoints_on_tool"] for r in rows), "tool_keypoints": 5 * len(rows),
         "keypoint_seconds_per_frame": seconds / frames_total, "per_episode": rows,
     }
     print(f"ALL {len(rows)} episodes, {frames_total} frames: pipeline mean {out['pipeline']['mean_px']:.2f} p95 "
           f"{out['pipeline']['p95_px']:.2f} px; tracker alone mean {out['tracker']['mean_px']:.2f} p95 "
-          f"{out['tracker']['p95_px']:.2f} px; mask IoU {out['mask_iou_mean']:.2f}; tool keypoints on the true tool "
+          f"{out['tracker']['p95_px']:.2f} px (without support corners: mean "
+          f"{out['tracker_without_support_corners']['mean_px']:.2f} p95 {out['tracker_without_support_corners']['p95_px']:.2f}); mask IoU {out['mask_iou_mean']:.2f}; tool keypoints on the true tool "
           f"{out['tool_keypoints_on_tool']}/{out['tool_keypoints']}; "
           f"{1000 * out['keypoint_seconds_per_frame']:.1f} ms per frame (decode + mask + track)")
     return out

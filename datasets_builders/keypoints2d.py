@@ -146,6 +146,8 @@ class LKTracker:
         return p1.reshape(-1, 2) + 0.5, ok
 
     def _support(self, gray: np.ndarray, region: np.ndarray, n: int) -> np.ndarray:
+        if n <= 0:  # no support corners: the tool's motion from its keypoints alone
+            return np.zeros((0, 2), np.float32)
         c = cv2.goodFeaturesToTrack(gray, n, self.cfg.support_quality, 2, mask=region.astype(np.uint8))
         return np.zeros((0, 2), np.float32) if c is None else c.reshape(-1, 2) + 0.5
 
@@ -180,7 +182,7 @@ class LKTracker:
             tracks[t, idx] = np.where(trusted[:, None], new_k, moved)
             visible[t, idx] = trusted & inside(tracks[t, idx])
             support = new_s[ok_s]
-            if len(support) < self.cfg.support_points // 3:  # re-seed inside the keypoints' hull
+            if self.cfg.support_points > 0 and len(support) < self.cfg.support_points // 3:  # re-seed inside the keypoints' hull
                 hull = np.zeros((h, w), np.uint8)
                 cv2.fillConvexPoly(hull, cv2.convexHull(tracks[t, idx].astype(np.int32)), 1)
                 support = np.vstack([support, self._support(b, hull.astype(bool), self.cfg.support_points)])

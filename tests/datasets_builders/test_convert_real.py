@@ -344,3 +344,22 @@ def test_killed_conversion_resumes_without_loss_or_duplicates(tmp_path):
 
     ds = LeRobotDataset(REPO, root=root)
     assert ds.num_episodes == len(eps) and len(ds) == sum(len(e.actions) for e in eps)
+
+
+def test_sam2_mask_through_the_real_package_when_installed(episodes, tmp_path):
+    """The optional SAM2 path against the real `sam2` package (skipped where it is not installed):
+    a local checkpoint of a randomly initialised SAM2.1-tiny, since no weights can be fetched here;
+    this checks the integration (config, checkpoint loading, prompts, output), not mask quality."""
+    pytest.importorskip("sam2")
+    import torch
+    from sam2.build_sam import build_sam2
+
+    config = "configs/sam2.1/sam2.1_hiera_t.yaml"
+    torch.manual_seed(0)
+    ckpt = tmp_path / "sam2_random.pt"
+    torch.save({"model": build_sam2(config, None, device="cpu").state_dict()}, ckpt)
+    inp, ann = write("hdf5", tmp_path, episodes[1:])
+    ds = convert("hdf5", inp, ann, tmp_path / "out", "--mask", "sam2", "--sam2-checkpoint", str(ckpt),
+                 "--sam2-config", config)
+    assert ds.num_episodes == 1
+    assert json.loads((tmp_path / "out" / "meta" / "forge_real.json").read_text())["mask"] == "sam2"
