@@ -34,6 +34,8 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from gym_toolhit import TOOLS
+
 from .build_sim import ACTION_FEATURE, PAPER_URL, future_keypoints, keypoint_features, write_json_atomic
 from .keypoints2d import CoTracker, LKTracker, Sam2Masker, grabcut_mask, tool_keypoints
 from .real_io import DEFAULT_STATE_KEYS, FORMATS, ConvertError, RawEpisode, open_input, state_and_actions
@@ -151,7 +153,7 @@ class RealConverter:
     def __init__(self, input_path, fmt, annotations, root, repo_id, camera="agentview", fps=None,
                  state_keys=DEFAULT_STATE_KEYS, action_key="actions", action_convention="delta",
                  pos_scale=0.05, rot_scale=0.5, image_size=None, mask="grabcut", tracker="lk",
-                 sam2_checkpoint=None, sam2_config=None, cotracker_hub=None):
+                 sam2_checkpoint=None, sam2_config=None, cotracker_hub=None, robot_type="panda"):
         self.input, self.fmt = Path(input_path).resolve(), fmt
         self.annotations_path = Path(annotations)
         self.root = Path(root)
@@ -164,11 +166,13 @@ class RealConverter:
         self.mask, self.tracker = mask, tracker
         self.sam2 = (sam2_checkpoint, sam2_config)
         self.cotracker_hub = cotracker_hub
+        self.robot_type = robot_type
         self.manifest = {
             "format": BUILD_FORMAT, "input": str(self.input), "input_format": fmt, "repo_id": repo_id,
             "camera": camera, "fps": fps, "state_keys": list(self.state_keys), "action_key": action_key,
             "action_convention": action_convention, "pos_scale": pos_scale, "rot_scale": rot_scale,
             "image_size": list(self.image_size) if self.image_size else None, "mask": mask, "tracker": tracker,
+            "robot_type": robot_type,
         }
         self._masker = self._tracker = None
 
@@ -284,7 +288,9 @@ class RealConverter:
             with np.load(self._cache(name)) as z:
                 cached[name] = {"keypoints": z["keypoints"], "visible": z["visible"],
                                 "annotation": json.loads(str(z["annotation"]))}
-        tools = sorted({c["annotation"]["tool"] for c in cached.values()})
+        names = {c["annotation"]["tool"] for c in cached.values()}
+        # ToolHit's tools keep their sim index, so a merge with a forge-build-sim dataset agrees
+        tools = list(TOOLS) + sorted(names - set(TOOLS))
         ds = meta = None
         try:
             for name, load in tqdm(episodes, desc="write", unit="ep"):
@@ -296,7 +302,7 @@ class RealConverter:
                     frames, kps = _resize(frames, kps, self.image_size)
                 if ds is None:
                     ds = LeRobotDataset.create(repo_id=self.repo_id, fps=round(ep.fps), root=self.tmp,
-                                               robot_type="franka", use_videos=True,
+                                               robot_type=self.robot_type, use_videos=True,
                                                features=self.features(frames.shape[1:3], state.shape[1]))
                     meta = {"fps": ep.fps, "state_dim": state.shape[1], "image_hw": frames.shape[1:3], "first": name}
                 self._check_consistent(meta, name, ep, state, frames)  # checked in phase 1 already
@@ -325,7 +331,7 @@ class RealConverter:
                   "visible_fraction": float(cached[n]["visible"].mean())} for i, (n, _) in enumerate(episodes)]
         (self.tmp / "meta" / "forge_real_episodes.jsonl").write_text("".join(json.dumps(x) + "\n" for x in lines))
         (self.tmp / "meta" / "forge_real.json").write_text(json.dumps({
-            "tools": tools, "tool_index": "index into tools", "setting": "hitting pattern (annotation 'pattern')",
+            "tools": tools, "tool_index": "index into tools (ToolHit's 7 first, as in forge-build-sim)", "setting": "hitting pattern (annotation 'pattern')",
             **{k: v for k, v in self.manifest.items() if k != "format"},
         }, indent=1))
         os.replace(self.tmp, self.root)
@@ -439,6 +445,8 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--sam2-config", help="--mask sam2: model config name, e.g. configs/sam2.1/sam2.1_hiera_s.yaml")
     p.add_argument("--tracker", choices=("lk", "cotracker"), default="lk")
     p.add_argument("--cotracker-hub", help="--tracker cotracker: local clone of facebookresearch/co-tracker")
+    p.add_argument("--robot-type", default="panda", help="the dataset's robot_type; 'panda' (the Franka Emika Panda) "
+                                                        "as forge-build-sim, so the two merge")
     p.add_argument("--push-to-hub", action="store_true", help="upload the finished dataset with a dataset card")
     p.add_argument("--private", action="store_true")
     args = p.parse_args(argv)
@@ -460,7 +468,7 @@ def main(argv: list[str] | None = None) -> None:
         conv = RealConverter(args.input, args.format, args.annotations, args.root, args.repo_id, args.camera, args.fps,
                              [k for k in args.state_keys.split(",") if k], args.action_key, args.action_convention,
                              args.pos_scale, args.rot_scale, _image_size(args.image_size), args.mask, args.tracker,
-                             args.sam2_checkpoint, args.sam2_config, args.cotracker_hub)
+                             args.sam2_checkpoint, args.sam2_config, args.cotracker_hub, args.robot_type)
         start = time.perf_counter()
         if conv.check_outputs():
             print(f"{conv.root} is already complete")

@@ -16,6 +16,7 @@ from forge_datasets.build_sim import HORIZON
 from forge_datasets.convert_real import RealConverter, load_annotations, main
 from forge_datasets.export_sim import export, record_episodes, tracking_errors, write_table
 from forge_datasets.real_io import absolute_to_delta, open_input
+from gym_toolhit import TOOLS
 
 REPO = "local/franka_test"
 BIN = Path(sys.executable).parent
@@ -270,16 +271,18 @@ def test_csv_annotations_with_a_glob(episodes, tmp_path):
     inp, ann = write("folder", tmp_path, episodes)
     data = json.loads(ann.read_text())["episodes"]
     rows = ["episode,hit_x,hit_y,target_x,target_y,tool,pattern"]
-    for name, a in data.items():  # one exact row, and a glob for the other
-        key = name if name.startswith("book") else "hammer_*"
+    for name, a in data.items():  # one exact row, and a glob for the other (a tool ToolHit does not have)
+        key, tool = (name, "book") if name.startswith("book") else ("hammer_*", "spatula")
         rows.append(f"{key},{a['hit_point'][0]},{a['hit_point'][1]},{a['target_point'][0]},{a['target_point'][1]},"
-                    f"{a['tool']},2")
+                    f"{tool},2")
     csv_path = tmp_path / "ann.csv"
     csv_path.write_text("\n".join(rows) + "\n")
     ds = convert("folder", inp, csv_path, tmp_path / "out")
     assert set(columns(ds, "setting").ravel()) == {2}
     tools = json.loads((tmp_path / "out" / "meta" / "forge_real.json").read_text())["tools"]
-    assert tools == ["book", "hammer"] and set(columns(ds, "tool_index").ravel()) == {0, 1}
+    # ToolHit's tools keep their sim indices; others follow
+    assert tools == [*TOOLS, "spatula"]
+    assert set(columns(ds, "tool_index").ravel()) == {TOOLS.index("book"), len(TOOLS)}
 
 
 @pytest.mark.slow
@@ -294,6 +297,40 @@ def test_forge_stage1_trains_on_the_converted_dataset(converted, tmp_path):
          f"--output_dir={tmp_path / 's1'}", "--wandb.enable=false"],
         cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr[-4000:]
+    assert (tmp_path / "s1" / "checkpoints" / "last" / "pretrained_model" / "model.safetensors").exists()
+
+
+@pytest.mark.slow
+def test_one_forge_policy_trains_on_sim_and_real_merged(tiny_toolhit, episodes, tmp_path):
+    """A forge-build-sim dataset and a converted one merge with forge-merge (LeRobot's own merge fails
+    on (7, 2) features: huggingface/lerobot#2445), and forge trains on the merge with lerobot-train."""
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    env = {**os.environ, "HF_HUB_OFFLINE": "1"}
+
+    def run(*cmd):
+        proc = subprocess.run([str(BIN / cmd[0]), *cmd[1:]], cwd=tmp_path, env=env, capture_output=True, text=True,
+                              timeout=600)
+        assert proc.returncode == 0, proc.stderr[-4000:]
+        return proc.stdout
+
+    inp, ann = write("hdf5", tmp_path, episodes)
+    real = convert("hdf5", inp, ann, tmp_path / "real", "--image-size", "32")  # the sim build's 32 px
+    out = run("forge-merge", "--inputs", f"{tiny_toolhit},{tmp_path / 'real'}", "--root", str(tmp_path / "both"),
+              "--repo-id", "local/both")
+    assert "dropped (not in every input): hit_index, target_pos" in out
+    sim = LeRobotDataset("local/toolhit_tiny", root=tiny_toolhit)
+    both = LeRobotDataset("local/both", root=tmp_path / "both")
+    assert both.num_episodes == sim.num_episodes + real.num_episodes and len(both) == len(sim) + len(real)
+    np.testing.assert_array_equal(columns(both, "observation.keypoints"),
+                                  np.concatenate([columns(sim, "observation.keypoints"), columns(real, "observation.keypoints")]))
+    np.testing.assert_array_equal(columns(both, "tool_index").ravel(),
+                                  np.concatenate([columns(sim, "tool_index"), columns(real, "tool_index")]).ravel())
+    run("lerobot-train", "--dataset.repo_id=local/both", f"--dataset.root={tmp_path / 'both'}", "--policy.type=forge",
+        "--policy.stage=keypoints", "--policy.device=cpu", "--policy.push_to_hub=false", "--policy.hidden_dim=64",
+        "--policy.image_feature_dim=32", "--policy.keypoint_feature_dim=32", "--policy.num_blocks=1",
+        "--policy.n_obs_steps=2", "--batch_size=4", "--steps=2", "--save_freq=2", "--num_workers=0",
+        f"--output_dir={tmp_path / 's1'}", "--wandb.enable=false")
     assert (tmp_path / "s1" / "checkpoints" / "last" / "pretrained_model" / "model.safetensors").exists()
 
 
@@ -363,3 +400,15 @@ def test_sam2_mask_through_the_real_package_when_installed(episodes, tmp_path):
                  "--sam2-config", config)
     assert ds.num_episodes == 1
     assert json.loads((tmp_path / "out" / "meta" / "forge_real.json").read_text())["mask"] == "sam2"
+
+
+def test_merge_refuses_datasets_that_differ(tiny_toolhit, converted, tmp_path, capsys):
+    from forge_datasets.merge import main as merge_main
+
+    _, tmp = converted  # 96 px; the sim build is 32 px
+    with pytest.raises(SystemExit) as exc:
+        merge_main(["--inputs", f"{tiny_toolhit},{tmp / 'out'}", "--root", str(tmp_path / "both"), "--repo-id", "local/b"])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert "feature observation.images.agentview differs" in err and "--image-size" in err
+    assert not (tmp_path / "both").exists() and not (tmp_path / "both.tmp").exists()
