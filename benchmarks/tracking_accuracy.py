@@ -8,7 +8,8 @@ clicks), converted by forge-convert-real with its defaults (GrabCut mask, farthe
 Lucas-Kanade), and compared with the ground truth (forge_datasets.export_sim.tracking_errors):
 - pipeline: the converted dataset's 7 keypoints, each against the true motion of its own point;
 - tracker: the tracker alone, started from the env's exact keypoints (with the same mask), against
-  the env's keypoints; and, as an ablation, without the corners that carry the tool's rigid motion;
+  the env's keypoints; and, as an ablation, with 0 and with 40 corners on the tool carrying its
+  motion (the default picks 40 up to 160 px, 0 above);
 - mask IoU of the GrabCut tool mask against the segmentation render, and how many of the 5 tool
   keypoints landed on the true tool (the others, e.g. on a finger, are left out of the pipeline errors).
 Errors in pixels of the --image-size image, over frames where the point is truly visible. Run twice:
@@ -45,8 +46,10 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--episodes", type=int, default=1, help="per tool and setting")
     p.add_argument("--image-size", type=int, default=128)
-    p.add_argument("--out", type=Path, default=Path("benchmarks/results/tracking_accuracy.json"))
+    p.add_argument("--out", type=Path, help="default benchmarks/results/tracking_accuracy[_<size>px].json")
     args = p.parse_args()
+    suffix = "" if args.image_size == 128 else f"_{args.image_size}px"
+    args.out = args.out or Path(f"benchmarks/results/tracking_accuracy{suffix}.json")
 
     eps = record_episodes(TOOLS, SETTINGS, args.episodes, args.image_size)
     result = {"image_size": args.image_size, "episodes": len(eps), "frames": int(sum(len(e.actions) for e in eps)),
@@ -60,7 +63,8 @@ def main() -> None:
 
 
 def run(eps, clicks: int) -> dict:
-    rows, pipe_all, trk_all, no_support = [], [], [], []
+    rows, pipe_all, trk_all, agree = [], [], [], []
+    support = {0: [], 40: []}
     with tempfile.TemporaryDirectory() as tmp:
         inp = Path(tmp) / "episodes"
         ann = export("folder", inp, eps, tool_clicks=clicks)
@@ -76,10 +80,12 @@ def run(eps, clicks: int) -> dict:
                 mask = np.unpackbits(z["mask"])[: int(np.prod(z["mask_shape"]))].reshape(z["mask_shape"]).astype(bool)
             pipe, on_tool = tracking_errors(e, kps)
             frames = decoded[e.name]
-            tr, _ = LKTracker().track(frames, e.keypoints[0], mask)
+            tr, vis = LKTracker().track(frames, e.keypoints[0], mask)
             trk = np.linalg.norm(tr - e.keypoints, axis=-1)[e.visible > 0]
-            tr0, _ = LKTracker(LKConfig(support_points=0)).track(frames, e.keypoints[0], mask)
-            no_support.append(np.linalg.norm(tr0 - e.keypoints, axis=-1)[e.visible > 0])
+            agree.append(((vis > 0) == (e.visible > 0)).ravel())
+            for n in (0, 40):
+                tr_n, _ = LKTracker(LKConfig(support_points=n)).track(frames, e.keypoints[0], mask)
+                support[n].append(np.linalg.norm(tr_n - e.keypoints, axis=-1)[e.visible > 0])
             iou = float((mask & e.tool_mask).sum() / max((mask | e.tool_mask).sum(), 1))
             rows.append({"episode": e.name, "frames": len(frames), "mask_iou": iou,
                          "tool_keypoints_on_tool": int(on_tool.sum()), "pipeline": stats(pipe), "tracker": stats(trk)})
@@ -91,15 +97,19 @@ def run(eps, clicks: int) -> dict:
     frames_total = sum(r["frames"] for r in rows)
     out = {
         "pipeline": stats(np.concatenate(pipe_all)), "tracker": stats(np.concatenate(trk_all)),
-        "tracker_without_support_corners": stats(np.concatenate(no_support)),
+        **{f"tracker_with_{n}_support_corners": stats(np.concatenate(v)) for n, v in support.items()},
+        # the tracker's visible flag (its own checks passed) against the simulator's ray-cast visibility
+        "visibility_agreement": float(np.concatenate(agree).mean()),
         "mask_iou_mean": float(np.mean([r["mask_iou"] for r in rows])),
         "tool_keypoints_on_tool": sum(r["tool_keypoints_on_tool"] for r in rows), "tool_keypoints": 5 * len(rows),
         "keypoint_seconds_per_frame": seconds / frames_total, "per_episode": rows,
     }
     print(f"ALL {len(rows)} episodes, {frames_total} frames: pipeline mean {out['pipeline']['mean_px']:.2f} p95 "
           f"{out['pipeline']['p95_px']:.2f} px; tracker alone mean {out['tracker']['mean_px']:.2f} p95 "
-          f"{out['tracker']['p95_px']:.2f} px (without support corners: mean "
-          f"{out['tracker_without_support_corners']['mean_px']:.2f} p95 {out['tracker_without_support_corners']['p95_px']:.2f}); mask IoU {out['mask_iou_mean']:.2f}; tool keypoints on the true tool "
+          f"{out['tracker']['p95_px']:.2f} px (0 / 40 support corners: mean "
+          f"{out['tracker_with_0_support_corners']['mean_px']:.2f} / {out['tracker_with_40_support_corners']['mean_px']:.2f}, p95 "
+          f"{out['tracker_with_0_support_corners']['p95_px']:.2f} / {out['tracker_with_40_support_corners']['p95_px']:.2f}); visibility flags agree with the simulator's on "
+          f"{out['visibility_agreement']:.0%} of point-frames; mask IoU {out['mask_iou_mean']:.2f}; tool keypoints on the true tool "
           f"{out['tool_keypoints_on_tool']}/{out['tool_keypoints']}; "
           f"{1000 * out['keypoint_seconds_per_frame']:.1f} ms per frame (decode + mask + track)")
     return out

@@ -37,7 +37,7 @@ from tqdm import tqdm
 from gym_toolhit import TOOLS
 
 from .build_sim import ACTION_FEATURE, PAPER_URL, future_keypoints, keypoint_features, write_json_atomic
-from .keypoints2d import CoTracker, LKTracker, Sam2Masker, grabcut_mask, tool_keypoints
+from .keypoints2d import CoTracker, LKTracker, ModelLoadError, Sam2Masker, grabcut_mask, tool_keypoints
 from .real_io import DEFAULT_STATE_KEYS, FORMATS, ConvertError, RawEpisode, open_input, state_and_actions
 
 BUILD_FORMAT = 1
@@ -153,7 +153,8 @@ class RealConverter:
     def __init__(self, input_path, fmt, annotations, root, repo_id, camera="agentview", fps=None,
                  state_keys=DEFAULT_STATE_KEYS, action_key="actions", action_convention="delta",
                  pos_scale=0.05, rot_scale=0.5, image_size=None, mask="grabcut", tracker="lk",
-                 sam2_checkpoint=None, sam2_config=None, cotracker_hub=None, robot_type="panda"):
+                 sam2_checkpoint=None, sam2_config=None, cotracker_hub=None, robot_type="panda",
+                 quat_order="auto"):
         self.input, self.fmt = Path(input_path).resolve(), fmt
         self.annotations_path = Path(annotations)
         self.root = Path(root)
@@ -167,12 +168,14 @@ class RealConverter:
         self.sam2 = (sam2_checkpoint, sam2_config)
         self.cotracker_hub = cotracker_hub
         self.robot_type = robot_type
+        # robosuite / robomimic record quaternions (x, y, z, w); ToolHit and the other inputs (w, x, y, z)
+        self.quat_order = ("xyzw" if fmt == "hdf5" else "wxyz") if quat_order == "auto" else quat_order
         self.manifest = {
             "format": BUILD_FORMAT, "input": str(self.input), "input_format": fmt, "repo_id": repo_id,
             "camera": camera, "fps": fps, "state_keys": list(self.state_keys), "action_key": action_key,
             "action_convention": action_convention, "pos_scale": pos_scale, "rot_scale": rot_scale,
             "image_size": list(self.image_size) if self.image_size else None, "mask": mask, "tracker": tracker,
-            "robot_type": robot_type,
+            "robot_type": robot_type, "quat_order": self.quat_order,
         }
         self._masker = self._tracker = None
 
@@ -204,7 +207,7 @@ class RealConverter:
             try:
                 self._masker = Sam2Masker(*self.sam2) if self.mask == "sam2" else grabcut_mask
                 self._tracker = CoTracker(self.cotracker_hub) if self.tracker == "cotracker" else LKTracker()
-            except ImportError as e:
+            except ModelLoadError as e:
                 raise ConvertError(str(e)) from None
         return self._masker, self._tracker
 
@@ -256,7 +259,7 @@ class RealConverter:
             ann = annotation_for(annotations, name, ep.frames.shape[1:3], base)
             # validate everything now, not after an hour of tracking
             state, _ = state_and_actions(ep, self.fmt, self.state_keys, self.action_key, self.action_convention,
-                                         self.pos_scale, self.rot_scale)
+                                         self.pos_scale, self.rot_scale, self.quat_order)
             first = first or {"fps": ep.fps, "state_dim": state.shape[1], "image_hw": ep.frames.shape[1:3], "first": name}
             self._check_consistent(first, name, ep, state, ep.frames if self.image_size is None else None)
             if len(ep.frames) < 2:
@@ -296,7 +299,8 @@ class RealConverter:
             for name, load in tqdm(episodes, desc="write", unit="ep"):
                 ep = load()
                 state, actions = state_and_actions(ep, self.fmt, self.state_keys, self.action_key,
-                                                   self.action_convention, self.pos_scale, self.rot_scale)
+                                                   self.action_convention, self.pos_scale, self.rot_scale,
+                                                   self.quat_order)
                 frames, kps = ep.frames, cached[name]["keypoints"].copy()
                 if self.image_size is not None:
                     frames, kps = _resize(frames, kps, self.image_size)
@@ -437,6 +441,8 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--action-convention", choices=("delta", "absolute"), default="delta",
                    help="delta: already ToolHit's [dpos/0.05 m, drot/0.5 rad, gripper +-1]; absolute: rows "
                         "[x, y, z, qw, qx, qy, qz, gripper 0..1] converted with the measured eef_pos / eef_quat")
+    p.add_argument("--quat-order", choices=("auto", "wxyz", "xyzw"), default="auto",
+                   help="order of eef_quat and absolute targets; auto: xyzw for hdf5 (robosuite), else wxyz")
     p.add_argument("--pos-scale", type=float, default=0.05, help="absolute -> delta: metres per unit action")
     p.add_argument("--rot-scale", type=float, default=0.5, help="absolute -> delta: radians per unit action")
     p.add_argument("--image-size", help="resize the output video to N (square) or H,W pixels; keypoints follow")
@@ -468,7 +474,8 @@ def main(argv: list[str] | None = None) -> None:
         conv = RealConverter(args.input, args.format, args.annotations, args.root, args.repo_id, args.camera, args.fps,
                              [k for k in args.state_keys.split(",") if k], args.action_key, args.action_convention,
                              args.pos_scale, args.rot_scale, _image_size(args.image_size), args.mask, args.tracker,
-                             args.sam2_checkpoint, args.sam2_config, args.cotracker_hub, args.robot_type)
+                             args.sam2_checkpoint, args.sam2_config, args.cotracker_hub, args.robot_type,
+                             args.quat_order)
         start = time.perf_counter()
         if conv.check_outputs():
             print(f"{conv.root} is already complete")

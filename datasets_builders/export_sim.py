@@ -192,7 +192,7 @@ def write_video(path: Path, frames: np.ndarray, fps: int) -> None:
 
 def write_hdf5(path: Path, episodes: list[SimEpisode], camera: str = "agentview", with_fps: bool = True) -> None:
     """robomimic's layout: data/demo_N/{obs/<camera>_image, obs/robot0_*, actions}; the control rate in
-    data.attrs['env_args'] as robosuite writes it."""
+    data.attrs['env_args'] and quaternions in (x, y, z, w) order, as robosuite writes them."""
     import h5py
 
     with h5py.File(path, "w") as f:
@@ -203,10 +203,13 @@ def write_hdf5(path: Path, episodes: list[SimEpisode], camera: str = "agentview"
             g = data.create_group(f"demo_{i}")
             g.attrs["num_samples"] = len(e.actions)
             g.create_dataset(f"obs/{camera}_image", data=e.frames, compression="gzip")
+            xyzw = [1, 2, 3, 0]  # (w, x, y, z) -> (x, y, z, w)
             for name in STATE_FIELDS:
-                g.create_dataset(f"obs/robot0_{name}", data=e.state(name))
+                g.create_dataset(f"obs/robot0_{name}", data=e.state(name)[:, xyzw] if name == "eef_quat" else e.state(name))
             g.create_dataset("actions", data=e.actions)
-            g.create_dataset("actions_abs", data=e.absolute_actions())
+            absolute = e.absolute_actions()
+            absolute[:, 3:7] = absolute[:, 3:7][:, xyzw]
+            g.create_dataset("actions_abs", data=absolute)
 
 
 def write_folder(root: Path, episodes: list[SimEpisode], camera: str = "agentview", table: str = "npz",

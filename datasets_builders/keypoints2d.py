@@ -24,6 +24,10 @@ TOOL_GROUP = (0, 2, 3, 4, 5, 6)  # hitting point + 5 tool keypoints: all on the 
 TARGET = 1
 
 
+class ModelLoadError(RuntimeError):
+    """An optional model (SAM2, CoTracker) is missing or could not be loaded; the message says why."""
+
+
 def _to_index(px: np.ndarray) -> tuple[int, int]:
     """pixel position (x, y) -> (row, col) of the pixel containing it"""
     return int(np.clip(np.floor(px[1]), 0, 1e9)), int(np.clip(np.floor(px[0]), 0, 1e9))
@@ -84,8 +88,12 @@ class Sam2Masker:
             from sam2.build_sam import build_sam2
             from sam2.sam2_image_predictor import SAM2ImagePredictor
         except ImportError as e:
-            raise ImportError("--mask sam2 needs SAM2: pip install 'lerobot_policy_forge[sam2]'") from e
-        self.predictor = SAM2ImagePredictor(build_sam2(config, checkpoint, device=device))
+            raise ModelLoadError("--mask sam2 needs SAM2: pip install 'lerobot_policy_forge[sam2]'") from e
+        try:
+            self.predictor = SAM2ImagePredictor(build_sam2(config, checkpoint, device=device))
+        except Exception as e:  # noqa: BLE001 - hydra, torch.load and state-dict errors all mean "fix the paths"
+            raise ModelLoadError(f"--mask sam2: could not load SAM2 from --sam2-config {config} and "
+                                 f"--sam2-checkpoint {checkpoint} ({type(e).__name__}: {str(e).splitlines()[0]})") from None
 
     def __call__(self, image: np.ndarray, hit_px: np.ndarray, target_px: np.ndarray) -> np.ndarray:
         self.predictor.set_image(image)
@@ -113,19 +121,22 @@ class LKConfig:
     window_frac: float = 0.12  # LK window, fraction of the image's short side (odd, 9..31 px)
     levels: int = 3  # pyramid levels
     fb_frac: float = 0.01  # forward-backward error allowed, fraction of the short side (>= 0.5 px)
-    support_points: int = 40  # corners on the tool (and around the target) that carry its rigid motion
+    # corners on the tool that help carry its rigid motion (0: the motion from the 6 tool keypoints
+    # alone); None: 40 on images up to 160 px, 0 above, from benchmarks/tracking_accuracy.py, where the
+    # corners lower the mean error 13 % at 128 px and raise it 8 % at 256 px (docs/real_data.md)
+    support_points: int | None = None
     support_quality: float = 0.01  # cv2.goodFeaturesToTrack quality level
 
 
 class LKTracker:
     """Pyramidal Lucas-Kanade with a forward-backward check, made aware that the tool is rigid.
 
-    Every frame, each keypoint and a set of corners on its object (the tool, or the target's
-    surroundings) are tracked forward and back; a point whose round trip misses by more than the
-    threshold is not trusted. The object's motion is a similarity transform fitted (RANSAC) to its
-    trusted points; a keypoint that was not trusted, or that strays from that motion (it slipped onto
-    the background at the tool's edge), is moved with the object instead and flagged not visible.
-    Tracking of it resumes as soon as its own round trip passes again."""
+    Every frame, the hitting point and the 5 tool keypoints (and, on small images, more corners on
+    the tool) are tracked forward and back; a point whose round trip misses by more than the threshold is
+    not trusted. The tool's motion is a similarity transform fitted (RANSAC) to its trusted points; a
+    keypoint that was not trusted, or that strays from that motion (it slipped onto the background
+    at the tool's edge), is moved with the tool instead and flagged not visible. Tracking of it
+    resumes as soon as its own round trip passes again. The target point: `TargetMatcher`."""
 
     def __init__(self, cfg: LKConfig | None = None):
         self.cfg = cfg or LKConfig()
@@ -161,7 +172,10 @@ class LKTracker:
         grays = [cv2.cvtColor(np.ascontiguousarray(f), cv2.COLOR_RGB2GRAY) for f in frames]
         idx = list(TOOL_GROUP)
         region = cv2.dilate(tool_mask.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
-        support = self._support(grays[0], region, self.cfg.support_points)
+        n_support = self.cfg.support_points
+        if n_support is None:
+            n_support = 40 if size <= 160 else 0
+        support = self._support(grays[0], region, n_support)
         target = TargetMatcher(np.median(np.stack(grays), axis=0).astype(np.uint8), points[TARGET], size)
         tracks = np.zeros((t_len, len(points), 2), np.float32)
         visible = np.zeros((t_len, len(points)), np.float32)
@@ -182,10 +196,10 @@ class LKTracker:
             tracks[t, idx] = np.where(trusted[:, None], new_k, moved)
             visible[t, idx] = trusted & inside(tracks[t, idx])
             support = new_s[ok_s]
-            if self.cfg.support_points > 0 and len(support) < self.cfg.support_points // 3:  # re-seed inside the keypoints' hull
+            if n_support > 0 and len(support) < n_support // 3:  # re-seed inside the keypoints' hull
                 hull = np.zeros((h, w), np.uint8)
                 cv2.fillConvexPoly(hull, cv2.convexHull(tracks[t, idx].astype(np.int32)), 1)
-                support = np.vstack([support, self._support(b, hull.astype(bool), self.cfg.support_points)])
+                support = np.vstack([support, self._support(b, hull.astype(bool), n_support)])
             tracks[t, TARGET], visible[t, TARGET] = target(b, tracks[t - 1, TARGET])
         return tracks, visible
 
@@ -258,8 +272,8 @@ class CoTracker:
         self.torch, self.device = torch, device
         try:
             self.model = torch.hub.load(hub_dir, "cotracker3_offline", source="local").to(device).eval()
-        except (ImportError, FileNotFoundError, OSError) as e:
-            raise ImportError(f"--tracker cotracker: could not load CoTracker3 from {hub_dir} ({e}); clone "
+        except Exception as e:  # noqa: BLE001 - a missing clone, import or checkpoint: all "fix the setup"
+            raise ModelLoadError(f"--tracker cotracker: could not load CoTracker3 from {hub_dir} ({type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}); clone "
                               f"facebookresearch/co-tracker there, pip install 'lerobot_policy_forge[cotracker]' "
                               f"and put scaled_offline.pth in torch's hub cache") from None
 

@@ -249,9 +249,10 @@ def open_input(fmt: str, path: Path, camera: str, fps: float | None):
 
 # ---------------------------------------------------------------------------------------- actions
 def state_and_actions(ep: RawEpisode, fmt: str, state_keys, action_key: str, convention: str,
-                      pos_scale: float, rot_scale: float) -> tuple[np.ndarray, np.ndarray]:
+                      pos_scale: float, rot_scale: float, quat_order: str = "wxyz") -> tuple[np.ndarray, np.ndarray]:
     """observation.state (T, D) and ToolHit actions (T, 7) of one episode, lengths checked against
-    the video."""
+    the video. Quaternions (`eef_quat`, absolute targets) are read in `quat_order` and written
+    (w, x, y, z), ToolHit's (MuJoCo's) order; robosuite records (x, y, z, w)."""
     t_len = len(ep.frames)
     if fmt == "lerobot":
         state_keys, action_key = ("observation.state",), "action"
@@ -268,11 +269,16 @@ def state_and_actions(ep: RawEpisode, fmt: str, state_keys, action_key: str, con
             raise ConvertError(f"episode {ep.name}: field {name} contains NaN or inf")
         return v
 
-    state = np.concatenate([field(k) for k in state_keys], axis=1)
+    def wxyz(q: np.ndarray) -> np.ndarray:
+        return q[:, [3, 0, 1, 2]] if quat_order == "xyzw" else q
+
+    state = np.concatenate([wxyz(field(k, 4)) if k == "eef_quat" else field(k) for k in state_keys], axis=1)
     if convention == "delta":
         actions = field(action_key, 7)
     elif convention == "absolute":
-        actions = absolute_to_delta(field(action_key, 8), field("eef_pos", 3), field("eef_quat", 4), pos_scale, rot_scale)
+        targets = field(action_key, 8).copy()
+        targets[:, 3:7] = wxyz(targets[:, 3:7])
+        actions = absolute_to_delta(targets, field("eef_pos", 3), wxyz(field("eef_quat", 4)), pos_scale, rot_scale)
     else:
         raise ConvertError(f"--action-convention {convention!r}: choose delta or absolute")
     return state.astype(np.float32), actions.astype(np.float32)

@@ -108,6 +108,13 @@ def test_absolute_targets_convert_back_to_the_recorded_deltas(episodes, tmp_path
     inp, ann = write("hdf5", tmp_path, episodes)
     ds = convert("hdf5", inp, ann, tmp_path / "out", "--action-convention", "absolute", "--action-key", "actions_abs")
     np.testing.assert_allclose(columns(ds, "action"), np.concatenate([e.actions for e in episodes]), atol=1e-4)
+    # the HDF5 holds robosuite's (x, y, z, w); read as (w, x, y, z) the state and rotations come out wrong
+    wrong = convert("hdf5", inp, ann, tmp_path / "wrong", "--action-convention", "absolute", "--action-key",
+                    "actions_abs", "--quat-order", "wxyz")
+    agent_pos = np.concatenate([e.agent_pos for e in episodes])
+    np.testing.assert_allclose(columns(ds, "observation.state"), agent_pos, atol=1e-6)
+    assert np.abs(columns(wrong, "observation.state")[:, 17:21] - agent_pos[:, 17:21]).max() > 0.1
+    assert np.abs(columns(wrong, "action")[:, 3:6] - columns(ds, "action")[:, 3:6]).max() > 0.1
 
 
 def test_absolute_to_delta_is_the_controllers_inverse():
