@@ -132,11 +132,12 @@ class LKTracker:
     """Pyramidal Lucas-Kanade with a forward-backward check, made aware that the tool is rigid.
 
     Every frame, the hitting point and the 5 tool keypoints (and, on small images, more corners on
-    the tool) are tracked forward and back; a point whose round trip misses by more than the threshold is
-    not trusted. The tool's motion is a similarity transform fitted (RANSAC) to its trusted points; a
-    keypoint that was not trusted, or that strays from that motion (it slipped onto the background
-    at the tool's edge), is moved with the tool instead and flagged not visible. Tracking of it
-    resumes as soon as its own round trip passes again. The target point: `TargetMatcher`."""
+    the tool) are tracked forward and back; a point whose round trip misses by more than the
+    threshold is not trusted. The tool's motion is a similarity transform fitted (RANSAC) to its
+    trusted points; a keypoint that was not trusted, or that strays from that motion (it slipped
+    onto the background at the tool's edge), is moved with the tool instead and flagged not
+    visible. Tracking of it resumes as soon as its own round trip passes again. The target point:
+    `TargetMatcher`."""
 
     def __init__(self, cfg: LKConfig | None = None):
         self.cfg = cfg or LKConfig()
