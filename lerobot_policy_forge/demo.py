@@ -7,7 +7,10 @@ The whole pipeline on a small embedded default, in minutes on a CPU:
    LeRobotDataset (resumable: a rerun reuses what is there) and print the per-tool MPPI success;
 3. train FORGE's stage 1 (System 2) and stage 2 (System 1) briefly with lerobot-train;
 4. evaluate on an unseen tool with lerobot-eval, print its success table, and write the
-   keypoint-plan video with forge-visualize.
+   keypoint-plan video with forge-visualize;
+5. write two scripted episodes as a lab records them (MP4 + npz episode folders, first-frame
+   annotations), add FORGE's keypoints with forge-convert-real, and print the tracked keypoints'
+   error against the simulator's ground truth.
 
     forge-demo [--seeds 2] [--out outputs/demo] [--mppi-tools hammer,tobject] [--mppi-episodes 3]
                [--train-steps 200] [--eval-tool scoop] [--eval-episodes 2]
@@ -16,6 +19,7 @@ The whole pipeline on a small embedded default, in minutes on a CPU:
 from __future__ import annotations
 
 import argparse
+import shutil
 import time
 from pathlib import Path
 
@@ -102,6 +106,7 @@ def main(argv: list[str] | None = None) -> None:
                   f"{st['seconds'] / max(st['kept'], 1):.1f} s per demo")
     print(f"LeRobotDataset: LeRobotDataset('local/toolhit_mini', root='{root}')")
     train_and_evaluate(args, root)
+    convert_recordings(args.out, args.size)
 
 
 def _run(cmd: list[str], log: Path) -> None:
@@ -157,6 +162,31 @@ def train_and_evaluate(args, root: Path) -> None:
     print(f"(a {args.train_steps}-step policy: this shows the pipeline runs, not what FORGE reaches; see docs/policy.md)")
     res = visualize(model, args.eval_tool, 1, 0, args.out / f"keypoint_plan_{args.eval_tool}.mp4", max_steps=100)
     print(f"keypoint-plan video: {res['video']}")
+
+
+def convert_recordings(out: Path, size: int) -> None:
+    """Step 5: forge-convert-real on recordings rendered from ToolHit, scored against the simulator."""
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    from forge_datasets.convert_real import main as convert
+    from forge_datasets.export_sim import export, record_episodes, tracking_errors
+
+    episodes = record_episodes(["hammer", "book"], [1], 1, size)  # deterministic: the same on a rerun
+    recordings, root = out / "recordings", out / "recordings_forge"
+    annotations = recordings.with_name(recordings.name + ".annotations.json")
+    if not annotations.exists():
+        shutil.rmtree(recordings, ignore_errors=True)
+        export("folder", recordings, episodes, tool_clicks=1)
+    print("\nforge-convert-real on recorded-style episodes (MP4 + npz, first-frame annotations) ...", flush=True)
+    convert(["--input", str(recordings), "--format", "folder", "--annotations", str(annotations),
+             "--root", str(root), "--repo-id", "local/recordings_forge"])
+    ds = LeRobotDataset("local/recordings_forge", root=root)
+    kps = np.stack([np.asarray(k) for k in ds.hf_dataset["observation.keypoints"]])
+    ep_index = np.asarray(ds.hf_dataset["episode_index"]).ravel()
+    for i, e in enumerate(sorted(episodes, key=lambda e: e.name)):  # folders are read in name order
+        errors, _ = tracking_errors(e, kps[ep_index == i])
+        print(f"  {e.name}: keypoints vs simulator ground truth: mean {errors.mean():.2f} px, "
+              f"p95 {np.percentile(errors, 95):.2f} px ({size} px image)")
 
 
 if __name__ == "__main__":
