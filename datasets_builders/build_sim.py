@@ -105,6 +105,43 @@ def _read_attempts(group_dir: Path) -> list[dict]:
     return sorted(out, key=lambda a: a["attempt"])
 
 
+def check_resumable(work: Path, root: Path, manifest: dict, noun: str, command: str) -> bool:
+    """The resume rule of both builders: True if `root` is this run's finished output (a rerun is a
+    no-op); BuildError if `work` holds a run with other arguments or `root` is something else."""
+    manifest_path = work / "manifest.json"
+    old: dict = {}
+    if manifest_path.exists():
+        try:
+            old = json.loads(manifest_path.read_text())
+        except json.JSONDecodeError as e:
+            raise BuildError(f"{manifest_path} is corrupted; delete {work} to start over") from e
+        diff = sorted(k for k in manifest if old.get(k) != manifest[k])
+        if diff:
+            raise BuildError(
+                f"{work} holds a {noun} with other {', '.join(diff)} "
+                f"({', '.join(f'{k}={old.get(k)}' for k in diff)}); rerun with the same arguments, "
+                f"or choose a new --root"
+            )
+    if root.exists():
+        if not old.get("complete"):
+            raise BuildError(f"--root {root} exists and is not a finished {command} dataset; choose a new --root "
+                             f"or delete it")
+        if not (root / "meta" / "info.json").exists():
+            raise BuildError(f"{root} is marked complete but has no meta/info.json; delete it and {work} and redo it")
+        return True
+    return False
+
+
+def paper_card() -> dict:
+    """The paper's fields of a dataset card (LeRobotDataset.push_to_hub's card kwargs)."""
+    return {
+        "paper": "FORGE: Towards Functional Tool-Use Generalization via Keypoint Trajectory Reasoning",
+        "url": PAPER_URL,
+        "citation_bibtex": "@article{zhou2026forge,\n  title={FORGE: Towards Functional Tool-Use Generalization via "
+                           "Keypoint Trajectory Reasoning},\n  author={Zhou, Chuhao and others}\n}",
+    }
+
+
 class SimBuilder:
     def __init__(self, tools, settings, episodes, root, repo_id, image_size=128, max_attempts_factor=3,
                  mppi: MPPIConfig | None = None):
@@ -124,30 +161,7 @@ class SimBuilder:
     # ------------------------------------------------------------------ checks
     def check_outputs(self) -> bool:
         """True if the dataset is already complete; raises BuildError on conflicting outputs."""
-        manifest_path = self.work / "manifest.json"
-        old: dict = {}
-        if manifest_path.exists():
-            try:
-                old = json.loads(manifest_path.read_text())
-            except json.JSONDecodeError as e:
-                raise BuildError(f"{manifest_path} is corrupted; delete {self.work} to start over") from e
-            diff = sorted(k for k in self.manifest if old.get(k) != self.manifest[k])
-            if diff:
-                raise BuildError(
-                    f"{self.work} holds a build with other {', '.join(diff)} "
-                    f"({', '.join(f'{k}={old.get(k)}' for k in diff)}); rerun with the same arguments, "
-                    f"or choose a new --root"
-                )
-        if self.root.exists():
-            if not old.get("complete"):
-                raise BuildError(
-                    f"--root {self.root} exists and is not a finished forge-build-sim dataset; choose a new "
-                    f"--root or delete it"
-                )
-            if not (self.root / "meta" / "info.json").exists():
-                raise BuildError(f"{self.root} is marked complete but has no meta/info.json; delete it and {self.work} and rebuild")
-            return True
-        return False
+        return check_resumable(self.work, self.root, self.manifest, "build", "forge-build-sim")
 
     # ------------------------------------------------------------------ phase 1: plan
     def plan(self) -> dict[tuple[str, int], dict]:
@@ -297,13 +311,7 @@ def dataset_card_kwargs(builder: SimBuilder) -> dict:
         f"Split (meta/toolhit_splits.json): stage 1 (keypoints, action-free) uses all episodes; stage 2 "
         f"(actions) uses the seen tools {splits['seen_tools']}, episode ranges {splits['episode_ranges_per_tool']}."
     )
-    return {
-        "dataset_description": description,
-        "paper": "FORGE: Towards Functional Tool-Use Generalization via Keypoint Trajectory Reasoning",
-        "url": PAPER_URL,
-        "citation_bibtex": "@article{zhou2026forge,\n  title={FORGE: Towards Functional Tool-Use Generalization via "
-                           "Keypoint Trajectory Reasoning},\n  author={Zhou, Chuhao and others}\n}",
-    }
+    return {"dataset_description": description, **paper_card()}
 
 
 def _parse_list(text: str, valid, kind: str, cast=str) -> list:

@@ -36,7 +36,8 @@ from tqdm import tqdm
 
 from gym_toolhit import TOOLS
 
-from .build_sim import ACTION_FEATURE, PAPER_URL, future_keypoints, keypoint_features, write_json_atomic
+from .build_sim import (ACTION_FEATURE, BuildError, check_resumable, future_keypoints, keypoint_features, paper_card,
+                        write_json_atomic)
 from .keypoints2d import CoTracker, LKTracker, ModelLoadError, Sam2Masker, grabcut_mask, tool_keypoints
 from .real_io import DEFAULT_STATE_KEYS, FORMATS, ConvertError, RawEpisode, open_input, state_and_actions
 
@@ -181,25 +182,8 @@ class RealConverter:
 
     # ------------------------------------------------------------------ checks
     def check_outputs(self) -> bool:
-        """True if the dataset is already complete; raises ConvertError on conflicting outputs."""
-        mp = self.work / "manifest.json"
-        old: dict = {}
-        if mp.exists():
-            try:
-                old = json.loads(mp.read_text())
-            except json.JSONDecodeError:
-                raise ConvertError(f"{mp} is corrupted; delete {self.work} to start over") from None
-            diff = sorted(k for k in self.manifest if old.get(k) != self.manifest[k])
-            if diff:
-                raise ConvertError(f"{self.work} holds a conversion with other {', '.join(diff)} "
-                                   f"({', '.join(f'{k}={old.get(k)}' for k in diff)}); rerun with the same "
-                                   f"arguments, or choose a new --root")
-        if self.root.exists():
-            if not old.get("complete"):
-                raise ConvertError(f"--root {self.root} exists and is not a finished forge-convert-real dataset; "
-                                   f"choose a new --root or delete it")
-            return True
-        return False
+        """True if the dataset is already complete; raises BuildError on conflicting outputs."""
+        return check_resumable(self.work, self.root, self.manifest, "conversion", "forge-convert-real")
 
     # ------------------------------------------------------------------ phase 1: keypoints
     def _models(self):
@@ -255,6 +239,8 @@ class RealConverter:
         bar = tqdm(episodes, desc="keypoints", unit="ep")
         for name, load in bar:
             cache = self._cache(name)
+            if self._cached(cache, annotations, name, base):
+                continue  # tracked by an earlier run with this annotation; assemble re-reads and re-checks it
             ep = load()
             ann = annotation_for(annotations, name, ep.frames.shape[1:3], base)
             # validate everything now, not after an hour of tracking
@@ -265,13 +251,6 @@ class RealConverter:
             if len(ep.frames) < 2:
                 raise ConvertError(f"episode {name}: field {self.camera} has {len(ep.frames)} frame; need >= 2")
             key = _annotation_key(ann)
-            if cache.exists():
-                try:
-                    with np.load(cache) as z:
-                        if str(z["annotation_key"]) == key and len(z["keypoints"]) == len(ep.frames):
-                            continue
-                except (OSError, KeyError, ValueError):
-                    pass  # unreadable: redo it
             out = self.episode_keypoints(ep, ann)
             tmp = cache.with_name(cache.name + f".tmp{os.getpid()}.npz")
             np.savez(tmp, annotation_key=key, annotation=json.dumps(ann), **out)
@@ -279,6 +258,19 @@ class RealConverter:
             done += 1
             bar.set_postfix(tracked=done)
         bar.close()
+
+    @staticmethod
+    def _cached(cache: Path, annotations: dict, name: str, base: Path) -> bool:
+        """True if `cache` holds this episode's keypoints for its current annotation (checked against
+        the first frame's size stored with them, so the video need not be decoded again)."""
+        if not cache.exists():
+            return False
+        try:
+            with np.load(cache) as z:
+                key, hw = str(z["annotation_key"]), tuple(int(v) for v in z["mask_shape"])
+        except (OSError, KeyError, ValueError):
+            return False  # unreadable: redo it
+        return _annotation_key(annotation_for(annotations, name, hw, base)) == key
 
     # ------------------------------------------------------------------ phase 2: assemble
     def assemble(self, episodes) -> None:
@@ -302,6 +294,9 @@ class RealConverter:
                                                    self.action_convention, self.pos_scale, self.rot_scale,
                                                    self.quat_order)
                 frames, kps = ep.frames, cached[name]["keypoints"].copy()
+                if len(kps) != len(frames):
+                    raise ConvertError(f"episode {name}: the recording has {len(frames)} frames but {len(kps)} were "
+                                       f"tracked (it changed since); delete {self._cache(name)} and rerun")
                 if self.image_size is not None:
                     frames, kps = _resize(frames, kps, self.image_size)
                 if ds is None:
@@ -402,11 +397,7 @@ def dataset_card_kwargs(conv: RealConverter) -> dict:
         "convention of the ToolHit-v0 simulation benchmark; `tool_index` (into meta/forge_real.json tools) and "
         "`setting` (the hitting pattern)."
     )
-    return {"dataset_description": description,
-            "paper": "FORGE: Towards Functional Tool-Use Generalization via Keypoint Trajectory Reasoning",
-            "url": PAPER_URL,
-            "citation_bibtex": "@article{zhou2026forge,\n  title={FORGE: Towards Functional Tool-Use Generalization via "
-                               "Keypoint Trajectory Reasoning},\n  author={Zhou, Chuhao and others}\n}"}
+    return {"dataset_description": description, **paper_card()}
 
 
 def _image_size(text: str | None):
@@ -486,7 +477,7 @@ def main(argv: list[str] | None = None) -> None:
         if args.push_to_hub:
             conv.push_to_hub(private=args.private)
         print(f"dataset: {conv.root} (LeRobotDataset('{conv.repo_id}', root='{conv.root}'))")
-    except ConvertError as e:
+    except BuildError as e:  # ConvertError, and the resume checks shared with forge-build-sim
         print(f"forge-convert-real: error: {e}", file=sys.stderr)
         raise SystemExit(2) from None
 

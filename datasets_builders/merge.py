@@ -28,6 +28,7 @@ from tqdm import tqdm
 from gym_toolhit import TOOLS
 
 from .build_sim import BuildError
+from .real_io import episode_items, image_to_uint8
 
 # LeRobot's own per-frame columns, written by its writer itself
 _AUTO = {"timestamp", "frame_index", "episode_index", "index", "task_index"}
@@ -77,16 +78,14 @@ def merge(inputs: list[Path], root: Path, repo_id: str) -> dict:
             remap = np.array([tools.index(t) for t in _tools_of(Path(p))])
             start = out.meta.total_episodes
             for ep in tqdm(range(m.total_episodes), desc=f"merge {Path(p).name}", unit="ep"):
-                lo, hi = int(ds.meta.episodes["dataset_from_index"][ep]), int(ds.meta.episodes["dataset_to_index"][ep])
-                for i in range(lo, hi):
-                    item = ds[i]
+                for item in episode_items(ds, ep):
                     frame = {"task": item["task"]}
                     for k in common:
-                        v, dtype = item[k].numpy(), features[k]["dtype"]
+                        dtype = features[k]["dtype"]
                         if dtype in ("video", "image"):
-                            v = (np.transpose(v, (1, 2, 0)) * 255.0 + 0.5).astype(np.uint8)
+                            v = image_to_uint8(item[k])
                         else:  # the reader hands (1,) features back as scalars
-                            v = np.asarray(v, dtype=dtype).reshape(features[k]["shape"])
+                            v = np.asarray(item[k].numpy(), dtype=dtype).reshape(features[k]["shape"])
                             if k == "tool_index":
                                 v = remap[v]
                         frame[k] = v

@@ -194,6 +194,17 @@ def list_folder(path: Path, camera: str, fps: float | None):
     return [(ep.name, lambda ep=ep: load(ep)) for ep in episodes]
 
 
+def episode_items(ds, ep: int):
+    """The items (frames) of episode `ep` of a LeRobotDataset, in order."""
+    lo, hi = int(ds.meta.episodes["dataset_from_index"][ep]), int(ds.meta.episodes["dataset_to_index"][ep])
+    return (ds[i] for i in range(lo, hi))
+
+
+def image_to_uint8(image) -> np.ndarray:
+    """A LeRobotDataset image, (C, H, W) float in [0, 1] -> (H, W, C) uint8, as it was recorded."""
+    return (image.permute(1, 2, 0).numpy() * 255.0 + 0.5).astype(np.uint8)
+
+
 def list_lerobot(path: Path, camera: str, fps: float | None):
     """A LeRobotDataset (v3) at --input: observation.images.<camera>, observation.state, action."""
     from lerobot.datasets.lerobot_dataset import LeRobotDataset, LeRobotDatasetMetadata
@@ -215,12 +226,9 @@ def list_lerobot(path: Path, camera: str, fps: float | None):
     def load(ep: int) -> RawEpisode:
         if "ds" not in holder:
             holder["ds"] = LeRobotDataset(repo_id, root=path)
-        ds = holder["ds"]
-        lo, hi = int(ds.meta.episodes["dataset_from_index"][ep]), int(ds.meta.episodes["dataset_to_index"][ep])
         frames, fields, task = [], {}, None
-        for i in range(lo, hi):
-            item = ds[i]
-            frames.append((item[key].permute(1, 2, 0).numpy() * 255.0 + 0.5).astype(np.uint8))
+        for item in episode_items(holder["ds"], ep):
+            frames.append(image_to_uint8(item[key]))
             for k in ("observation.state", "action"):
                 if k in item:
                     fields.setdefault(k, []).append(item[k].numpy())
