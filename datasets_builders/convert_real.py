@@ -187,9 +187,10 @@ class RealConverter:
 
     # ------------------------------------------------------------------ phase 1: keypoints
     def _models(self):
-        if self._masker is None:
+        """(SAM2 or None, tracker), loaded once, on the first episode that needs them"""
+        if self._tracker is None:
             try:
-                self._masker = Sam2Masker(*self.sam2) if self.mask == "sam2" else grabcut_mask
+                self._masker = Sam2Masker(*self.sam2) if self.mask == "sam2" else None
                 self._tracker = CoTracker(self.cotracker_hub) if self.tracker == "cotracker" else LKTracker()
             except ModelLoadError as e:
                 raise ConvertError(str(e)) from None
@@ -213,10 +214,10 @@ class RealConverter:
                 raise ConvertError(f"episode {ep.name}: annotation mask is {m.shape[1]}x{m.shape[0]}, the video "
                                    f"{frames.shape[2]}x{frames.shape[1]}")
             mask = m > 127
-        elif self.mask == "grabcut":
-            mask = grabcut_mask(frames[0], hit, target, extra_foreground=np.array(ann["tool_points"]).reshape(-1, 2))
-        else:
+        elif masker is not None:
             mask = masker(frames[0], hit, target)
+        else:
+            mask = grabcut_mask(frames[0], hit, target, extra_foreground=np.array(ann["tool_points"]).reshape(-1, 2))
         if mask.sum() < MIN_MASK_PIXELS:
             raise ConvertError(f"episode {ep.name}: the tool mask has {int(mask.sum())} pixels; check hit_point, "
                                f"add tool_points (more clicks on the tool) or a mask file to its annotation")
