@@ -432,7 +432,8 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--action-key", default="actions", help="the actions field")
     p.add_argument("--action-convention", choices=("delta", "absolute"), default="delta",
                    help="delta: already ToolHit's [dpos/0.05 m, drot/0.5 rad, gripper +-1]; absolute: rows "
-                        "[x, y, z, qw, qx, qy, qz, gripper 0..1] converted with the measured eef_pos / eef_quat")
+                        "[x, y, z, quaternion (--quat-order), gripper 0..1] converted with the measured eef_pos / "
+                        "eef_quat (docs/real_data.md)")
     p.add_argument("--quat-order", choices=("auto", "wxyz", "xyzw"), default="auto",
                    help="order of eef_quat and absolute targets; auto: xyzw for hdf5 (robosuite), else wxyz")
     p.add_argument("--pos-scale", type=float, default=0.05, help="absolute -> delta: metres per unit action")
@@ -441,12 +442,13 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--mask", choices=("grabcut", "sam2"), default="grabcut", help="tool mask of the first frame")
     p.add_argument("--sam2-checkpoint", help="--mask sam2: local checkpoint file")
     p.add_argument("--sam2-config", help="--mask sam2: model config name, e.g. configs/sam2.1/sam2.1_hiera_s.yaml")
-    p.add_argument("--tracker", choices=("lk", "cotracker"), default="lk")
+    p.add_argument("--tracker", choices=("lk", "cotracker"), default="lk",
+                   help="lk: OpenCV Lucas-Kanade, offline; cotracker: CoTracker3 (CC BY-NC 4.0, non-commercial)")
     p.add_argument("--cotracker-hub", help="--tracker cotracker: local clone of facebookresearch/co-tracker")
     p.add_argument("--robot-type", default="panda", help="the dataset's robot_type; 'panda' (the Franka Emika Panda) "
                                                         "as forge-build-sim, so the two merge")
     p.add_argument("--push-to-hub", action="store_true", help="upload the finished dataset with a dataset card")
-    p.add_argument("--private", action="store_true")
+    p.add_argument("--private", action="store_true", help="with --push-to-hub: a private repository")
     args = p.parse_args(argv)
     try:
         n, episodes = open_input(args.format, args.input, args.camera, args.fps)
