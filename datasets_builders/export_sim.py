@@ -123,8 +123,7 @@ def record_episodes(tools, settings=(1,), episodes: int = 1, image_size: int = 1
             for k in range(episodes):
                 seed = seed0 + 1000 * setting + k
                 obs, _ = env.reset(seed=seed)
-                seg = env._render_segmentation()
-                mask = (seg[..., 1] == mujoco.mjtObj.mjOBJ_GEOM) & np.isin(seg[..., 0], env.tool_geoms)
+                mask = env.tool_mask()
                 d, cam = env.data, env.cam_id
                 camera = {"focal_px": focal_px(env.model, cam, image_size), "pos": d.cam_xpos[cam].copy(),
                           "mat": d.cam_xmat[cam].reshape(3, 3).copy()}
@@ -133,7 +132,7 @@ def record_episodes(tools, settings=(1,), episodes: int = 1, image_size: int = 1
                        "tool_pose": []}
                 for _ in range(max_steps):
                     action = policy()
-                    rec["depth"].append(_render_depth(env))
+                    rec["depth"].append(env.render_depth())
                     pose = np.eye(4)
                     pose[:3, :3], pose[:3, 3] = d.xmat[env.tool_body].reshape(3, 3), d.xpos[env.tool_body]
                     rec["tool_pose"].append(pose)
@@ -150,16 +149,6 @@ def record_episodes(tools, settings=(1,), episodes: int = 1, image_size: int = 1
                                       **{key: np.stack(v) for key, v in rec.items()}))
             env.close()
     return out
-
-
-def _render_depth(env: ToolHitEnv) -> np.ndarray:
-    r = env._get_renderer()
-    r.enable_depth_rendering()
-    try:
-        r.update_scene(env.data, camera=env.cam_id, scene_option=env._scene_option)
-        return r.render().copy()
-    finally:
-        r.disable_depth_rendering()
 
 
 def annotations(episodes: list[SimEpisode], tool_clicks: int = 0) -> dict:

@@ -349,9 +349,7 @@ class ToolHitEnv(gym.Env):
         point sampling seeded at the hitting point; then fix them on the tool body (ray cast through
         each chosen pixel) so they are tracked exactly for the rest of the episode."""
         m, d = self.model, self.data
-        seg = self._render_segmentation()
-        is_tool = (seg[..., 1] == mujoco.mjtObj.mjOBJ_GEOM) & np.isin(seg[..., 0], self.tool_geoms)
-        ys, xs = np.nonzero(is_tool)
+        ys, xs = np.nonzero(self.tool_mask())
         pixels = np.stack([xs + 0.5, ys + 0.5], axis=1)
         hit_px, _ = project(m, d, self.cam_id, d.site_xpos[self.hit_sites[self.hit_index]][None], self.height, self.width)
         order = farthest_point_sampling(pixels, hit_px[0], min(len(pixels), 4 * N_TOOL_KEYPOINTS))
@@ -440,14 +438,24 @@ class ToolHitEnv(gym.Env):
         r.update_scene(self.data, camera=self.cam_id, scene_option=self._scene_option)
         return r.render().copy()
 
-    def _render_segmentation(self) -> np.ndarray:
+    def _render_buffer(self, kind: str) -> np.ndarray:
+        """The camera's `kind` ('segmentation' or 'depth') buffer of the current state."""
         r = self._get_renderer()
-        r.enable_segmentation_rendering()
+        getattr(r, f"enable_{kind}_rendering")()
         try:
             r.update_scene(self.data, camera=self.cam_id, scene_option=self._scene_option)
             return r.render().copy()
         finally:
-            r.disable_segmentation_rendering()
+            getattr(r, f"disable_{kind}_rendering")()
+
+    def tool_mask(self) -> np.ndarray:
+        """(H, W) bool: the camera's pixels that see the tool, from a segmentation render."""
+        seg = self._render_buffer("segmentation")
+        return (seg[..., 1] == mujoco.mjtObj.mjOBJ_GEOM) & np.isin(seg[..., 0], self.tool_geoms)
+
+    def render_depth(self) -> np.ndarray:
+        """(H, W) metres along the camera's optical axis."""
+        return self._render_buffer("depth")
 
     # ------------------------------------------------------------------ helpers for planners, scripts and tests
     def strike_rotation(self, hit_index: int | None = None) -> np.ndarray:

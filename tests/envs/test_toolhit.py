@@ -74,7 +74,7 @@ def test_observation_contents(tool):
     assert info["hit_point_name"] in [h.name for h in TOOL_SPECS[tool].hit_points]
     assert "the " + TOOL_SPECS[tool].description in env.task_description
     # the 5 tool keypoints lie on the tool's segmentation mask (paper: SAM2 mask + FPS), spread out
-    seg = env._render_segmentation()
+    seg = env._render_buffer("segmentation")
     mask = np.isin(seg[..., 0], env.tool_geoms) & (seg[..., 1] == mujoco.mjtObj.mjOBJ_GEOM)
     px = obs["keypoints"][2:].astype(int)
     assert mask[px[:, 1], px[:, 0]].all()
@@ -111,7 +111,7 @@ def test_projection_lands_on_expected_pixels():
     np.testing.assert_allclose(px, [[64, 48], [128, 48]], atol=1e-9)
     np.testing.assert_allclose(depth, [0.8, 0.8])
     # the rendered target cube's top face is centred where the target keypoint projects
-    seg = env._render_segmentation()
+    seg = env._render_buffer("segmentation")
     ys, xs = np.nonzero((seg[..., 0] == env.target_geom) & (seg[..., 1] == mujoco.mjtObj.mjOBJ_GEOM))
     corners = env.data.mocap_pos[env.target_mocap] + 0.025 * np.array(
         [[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]
