@@ -27,7 +27,8 @@ from gym_toolhit import TOOLS, ToolHitEnv
 from gym_toolhit.camera import focal_px
 from gym_toolhit.scripted import ScriptedStriker
 
-FORMATS = ("hdf5", "folder", "lerobot")
+from .real_io import FORMATS
+
 TABLES = ("npz", "parquet", "csv")
 # ToolHit's agent_pos, split into the robomimic observation names (robot0_<name> in HDF5)
 STATE_FIELDS = {"joint_pos": (0, 7), "joint_vel": (7, 14), "eef_pos": (14, 17), "eef_quat": (17, 21),

@@ -18,8 +18,8 @@ import cv2
 import numpy as np
 
 from gym_toolhit.camera import farthest_point_sampling
+from gym_toolhit.toolhit import N_TOOL_KEYPOINTS
 
-N_TOOL_KEYPOINTS = 5
 TOOL_GROUP = (0, 2, 3, 4, 5, 6)  # hitting point + 5 tool keypoints: all on the rigid tool
 TARGET = 1
 
