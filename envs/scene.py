@@ -72,13 +72,14 @@ def build_spec(tool: ToolSpec) -> mujoco.MjSpec:
     body.add_freejoint(name="tool_free")
     for g in tool.geoms:
         _add_tool_geom(body, g, tool)
-    for i, _ in enumerate(tool.hit_points):
-        # positions are filled in by the env from ToolSpec.hit_point_positions (tool frame)
-        body.add_site(name=f"hit_{i}", pos=list(map(float, tool.hit_point_positions()[i])), size=[0.004, 0, 0],
-                      group=5, rgba=[0, 0.4, 1, 1])
-        # world position of each candidate, so batched rollouts (mujoco.rollout) report it per step
-        spec.add_sensor(name=f"hit_{i}_pos", type=mujoco.mjtSensor.mjSENS_FRAMEPOS,
-                        objtype=mujoco.mjtObj.mjOBJ_SITE, objname=f"hit_{i}")
+    # the designated hitting point: the env moves this site (model.site_pos) to the boundary point
+    # sampled at each reset (hitpoints.py); its world position is a sensor, so batched rollouts
+    # (mujoco.rollout) report it per step
+    # (a non-zero start position: MuJoCo would otherwise compile it "sameframe" with the body and
+    # ignore later site_pos edits)
+    body.add_site(name="hit", pos=[0.01, 0.0, 0.0], size=[0.004, 0, 0], group=5, rgba=[0, 0.4, 1, 1])
+    spec.add_sensor(name="hit_pos", type=mujoco.mjtSensor.mjSENS_FRAMEPOS, objtype=mujoco.mjtObj.mjOBJ_SITE,
+                    objname="hit")
     return spec
 
 

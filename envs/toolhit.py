@@ -1,7 +1,8 @@
 """ToolHit-v0: strike a target cube with the designated hitting point of a tool held by a Franka Panda.
 
 The paper's simulation benchmark (FORGE, Sec. 4.1, Fig. 3, Appx. A): 7 tools x 3 settings, a
-randomised target cube and a randomised hitting point among each tool's candidates.
+randomised target cube and a hitting point sampled along the tool's boundary (`hitpoints.py`), each
+with its own strike pitch. Scoring in `scoring.py`, keypoints in `keypoints.py`.
 
 Action (7,) float32 in [-1, 1], robomimic/robosuite OSC_POSE convention at 20 Hz:
     [dx, dy, dz] * 0.05 m, [rx, ry, rz] (axis-angle, world frame) * 0.5 rad, gripper (-1 open, +1 closed).
@@ -14,6 +15,8 @@ Observation (Dict):
                                                 grip-site quat wxyz (4), finger positions (2)
     keypoints          (7, 2) float32 pixels    [hitting point, target point, 5 tool keypoints], x right, y down
     keypoints_visible  (7,) float32             1 if the point is in the image and not occluded
+    environment_state  (4,) float32 pixels      [hit_x, hit_y, target_x, target_y] of the first frame,
+                                                constant through the episode: what every method is told
 """
 
 from __future__ import annotations
@@ -25,14 +28,17 @@ import mujoco
 import numpy as np
 from gymnasium import spaces
 
-from .camera import farthest_point_sampling, pixel_ray, project
+from . import keypoints as kp
+from .camera import project
+from .hitpoints import boundary_table, hit_point_local, sample_hit
+from .keypoints import N_KEYPOINTS, N_TOOL_KEYPOINTS
 from .scene import GROUP_PANDA_COLLISION, GROUP_PANDA_VISUAL, GROUP_SCENE, build_model
-from .tools import TOOL_SPECS, TOOLS, strike_pitch
+from .scoring import RULES, StrikeJudge
+from .tools import TOOL_SPECS, TOOLS
 
 SETTINGS = (1, 2, 3)
-N_KEYPOINTS = 7
-N_TOOL_KEYPOINTS = 5
 AGENT_POS_DIM = 23
+ENV_STATE_DIM = 4  # environment_state: first-frame hitting and target points, pixels
 ARM_HOME = np.array([0.0, 0.2, 0.0, -2.2, 0.0, 0.85, 0.785])  # IK seed, radians
 
 
@@ -45,7 +51,10 @@ def default_config() -> dict[str, Any]:
         "action_scale": {"pos": 0.05, "rot": 0.5},  # m and rad per step at |action| = 1 (OSC_POSE output_max)
         "ik_damping": 0.05,  # damped least squares lambda
         "ik_nullspace_gain": 0.2,  # pull towards the setting's start posture in the Jacobian null space
-        "success_radius": 0.03,  # m, contact must lie this close to the designated hitting point
+        # m, in the tool's x-z plane: contacts this close to the designated hitting point are its part's (a
+        # flat face centred on the 5 cm cube touches its top within 3.5 cm)
+        "success_radius": 0.04,
+        "over_cube_margin": 0.01,  # m: at a strike the hitting point is over the cube's top face, +- this
         "strike_speed": 0.05,  # m/s, the hitting point must move down at least this fast at contact
         "top_face_tolerance": 0.005,  # m, the contact must lie this close to the cube's top face
         "drop_steps": 3,  # control steps without finger contact before the tool counts as dropped
@@ -92,10 +101,11 @@ class ToolHitEnv(gym.Env):
         render_mode: str | None = "rgb_array",
         visual_meshes: bool = False,
         max_episode_steps: int | None = None,
+        success_rule: str = "strict",
     ):
-        if tool not in TOOL_SPECS:
+        if not isinstance(tool, str) or tool not in TOOL_SPECS:
             raise ValueError(f"unknown tool {tool!r}: choose one of {', '.join(TOOLS)}")
-        if setting not in SETTINGS:
+        if isinstance(setting, bool) or not isinstance(setting, (int, np.integer)) or setting not in SETTINGS:
             raise ValueError(f"unknown setting {setting!r}: choose one of {', '.join(map(str, SETTINGS))}")
         if obs_type not in ("pixels_agent_pos", "agent_pos"):
             raise ValueError(f"unknown obs_type {obs_type!r}: choose 'pixels_agent_pos' or 'agent_pos'")
@@ -106,11 +116,14 @@ class ToolHitEnv(gym.Env):
         self._init_kwargs = dict(
             tool=tool, setting=setting, obs_type=obs_type, observation_height=observation_height,
             observation_width=observation_width, render_mode=render_mode, visual_meshes=visual_meshes,
-            max_episode_steps=max_episode_steps,
+            max_episode_steps=max_episode_steps, success_rule=success_rule,
         )
+        if success_rule not in RULES:
+            raise ValueError(f"unknown success_rule {success_rule!r}: choose one of {', '.join(RULES)} "
+                             "('strict' is the paper's scoring)")
         self.cfg = default_config()
         self.tool = tool
-        self.setting = setting
+        self.setting = int(setting)
         self.obs_type = obs_type
         self.render_mode = render_mode
         self.height, self.width = observation_height, observation_width
@@ -133,6 +146,8 @@ class ToolHitEnv(gym.Env):
         self._scene_option.geomgroup[GROUP_PANDA_VISUAL if visual_meshes else GROUP_PANDA_COLLISION] = 1
         self._ray_groups = np.array(self._scene_option.geomgroup, dtype=np.uint8)
         self._renderer: mujoco.Renderer | None = None
+        self.judge = StrikeJudge(self._is_tool_geom, self.pad_geoms, self.target_geom, self.cfg, success_rule)
+        self.hit_table = boundary_table(self.spec_tool)  # rows [x, z, strike pitch, weight], tool frame
         self._start_q, self._tool_in_site = self._start_configuration()
 
         self.action_space = spaces.Box(-1.0, 1.0, shape=(7,), dtype=np.float32)
@@ -140,6 +155,7 @@ class ToolHitEnv(gym.Env):
             "agent_pos": spaces.Box(-np.inf, np.inf, shape=(AGENT_POS_DIM,), dtype=np.float32),
             "keypoints": spaces.Box(-np.inf, np.inf, shape=(N_KEYPOINTS, 2), dtype=np.float32),
             "keypoints_visible": spaces.Box(0.0, 1.0, shape=(N_KEYPOINTS,), dtype=np.float32),
+            "environment_state": spaces.Box(-np.inf, np.inf, shape=(ENV_STATE_DIM,), dtype=np.float32),
         }
         if "pixels" in obs_type:
             obs_spaces["pixels"] = spaces.Dict(
@@ -153,6 +169,7 @@ class ToolHitEnv(gym.Env):
         self._steps = 0
         self._no_grip_steps = 0
         self._last_frame: np.ndarray | None = None
+        self._env_state = np.zeros(ENV_STATE_DIM, dtype=np.float32)
 
     # ------------------------------------------------------------------ model lookups
     def _lookup_ids(self) -> None:
@@ -171,9 +188,7 @@ class ToolHitEnv(gym.Env):
         self._is_tool_geom = m.geom_bodyid == self.tool_body
         self._is_pad_geom = np.isin(np.arange(m.ngeom), self.pad_geoms)
         self._keypoint_owner = np.array([self.tool_body, self.target_body] + [self.tool_body] * N_TOOL_KEYPOINTS)
-        self.hit_sites = np.array(
-            [name2id(mujoco.mjtObj.mjOBJ_SITE, f"hit_{i}") for i in range(len(self.spec_tool.hit_points))]
-        )
+        self.hit_site = name2id(mujoco.mjtObj.mjOBJ_SITE, "hit")
         joint_names = [f"joint{i}" for i in range(1, 8)]
         jids = [name2id(mujoco.mjtObj.mjOBJ_JOINT, n) for n in joint_names]
         self.arm_qadr = np.array([m.jnt_qposadr[j] for j in jids])
@@ -223,11 +238,13 @@ class ToolHitEnv(gym.Env):
         mujoco.mj_resetData(m, d)
         region = cfg["target_region"]
         target_xy = np.array([self.np_random.uniform(*region["x"]), self.np_random.uniform(*region["y"])])
-        self.hit_index = int(self.np_random.integers(len(self.spec_tool.hit_points)))
-        if options and "hit_index" in options:
-            self.hit_index = int(options["hit_index"])
-        if options and "target_xy" in options:
-            target_xy = np.asarray(options["target_xy"], dtype=float)
+        self.hit_index = sample_hit(self.spec_tool, self.np_random)
+        options = options or {}
+        if "hit_index" in options:
+            self.hit_index = self._check_hit_index(options["hit_index"])
+        if "target_xy" in options:
+            target_xy = self._check_target_xy(options["target_xy"])
+        self._set_hit_site()
         d.mocap_pos[self.target_mocap] = [target_xy[0], target_xy[1], cfg["target_half_size"]]
 
         d.qpos[self.arm_qadr] = self._start_q
@@ -247,9 +264,38 @@ class ToolHitEnv(gym.Env):
         mujoco.mj_step(m, d, 50)  # 0.1 s for the grasp to settle
         self._steps = 0
         self._no_grip_steps = 0
-        self._tool_keypoints_from_mask()
+        self.tool_keypoints_local = kp.choose_tool_keypoints(self)
+        px, _ = kp.project_keypoints(self)
+        self._env_state = px[:2].reshape(-1).astype(np.float32)  # first-frame hit and target pixels
         obs = self._get_obs()
         return obs, self._info(success=False, dropped=False, wrong_contact=False)
+
+    def _check_hit_index(self, value) -> int:
+        n = len(self.hit_table)
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not 0 <= int(value) < n:
+            raise ValueError(f"options['hit_index']={value!r}: give an int in [0, {n}), a row of "
+                             f"gym_toolhit.hitpoints.boundary_table for the {self.tool}")
+        return int(value)
+
+    def _check_target_xy(self, value) -> np.ndarray:
+        xy = np.asarray(value, dtype=float)
+        region = self.cfg["target_region"]
+        if xy.shape != (2,) or not np.all(np.isfinite(xy)) or not (
+            region["x"][0] <= xy[0] <= region["x"][1] and region["y"][0] <= xy[1] <= region["y"][1]
+        ):
+            raise ValueError(f"options['target_xy']={np.asarray(value).tolist()}: give finite (x, y) metres with "
+                             f"x in {list(region['x'])} and y in {list(region['y'])} (the target region)")
+        return xy
+
+    def _set_hit_site(self) -> None:
+        """Move the model's one hitting-point site (and its sensor) to the sampled boundary point."""
+        self.model.site_pos[self.hit_site] = hit_point_local(self.spec_tool, self.hit_index)
+        self.model.site_sameframe[self.hit_site] = 0  # the position above is used, not the body's origin
+
+    @property
+    def hit_pitch(self) -> float:
+        """Strike pitch (radians, about the finger axis) of the designated hitting point."""
+        return float(self.hit_table[self.hit_index, 2])
 
     def step(self, action):
         action = np.asarray(action, dtype=np.float64)
@@ -264,15 +310,16 @@ class ToolHitEnv(gym.Env):
         n_chunks = cfg["substep_checks"]
         chunk = self._n_substeps // n_chunks
         success = wrong_contact = False
-        hit_site = self.hit_sites[self.hit_index]
+        hit_site = self.hit_site
         for _ in range(n_chunks):
             z_before = d.site_xpos[hit_site][2]
             mujoco.mj_step(m, d, chunk)
             down_speed = (z_before - d.site_xpos[hit_site][2]) / (chunk * m.opt.timestep)
-            s, w = self._target_contacts(d.site_xpos[hit_site], down_speed)
+            s, w = self.judge(d, d.site_xpos[hit_site], down_speed, d.xmat[self.tool_body].reshape(3, 3),
+                              d.mocap_pos[self.target_mocap][:2])
             success |= s
             wrong_contact |= w
-            if success:
+            if success or (wrong_contact and self.judge.wrong_part_ends_episode):
                 break
         # positions, Jacobians and contacts of the state the next action sees (mj_step leaves them one
         # physics step old)
@@ -286,7 +333,10 @@ class ToolHitEnv(gym.Env):
             or np.linalg.norm(tool_pos - d.site_xpos[self.grip_site]) > 0.5
         )
         obs = self._get_obs()
-        terminated = bool(success or dropped)
+        if success:
+            dropped = False  # struck while held, this very step
+        failed = dropped or (wrong_contact and self.judge.wrong_part_ends_episode)
+        terminated = bool(success or failed)
         limit = self._max_episode_steps
         truncated = bool(limit is not None and self._steps >= limit and not terminated)
         return obs, float(success), terminated, truncated, self._info(success, dropped, wrong_contact)
@@ -318,23 +368,6 @@ class ToolHitEnv(gym.Env):
         d.ctrl[7:9] = 0.04 * (1.0 - action[6]) / 2.0
 
     # ------------------------------------------------------------------ contacts
-    def _target_contacts(self, hit_pos: np.ndarray, down_speed: float) -> tuple[bool, bool]:
-        """(valid strike, contact by another part of the tool) among the current contacts."""
-        d = self.data
-        if d.ncon == 0:
-            return False, False
-        geoms = d.contact.geom[: d.ncon]
-        tool = self._is_tool_geom[geoms]
-        idx = np.flatnonzero((tool[:, 0] & (geoms[:, 1] == self.target_geom)) | (tool[:, 1] & (geoms[:, 0] == self.target_geom)))
-        if len(idx) == 0:
-            return False, False
-        pos = d.contact.pos[idx]
-        near = np.linalg.norm(pos - hit_pos, axis=1) <= self.cfg["success_radius"]
-        # a downward strike lands on the cube's top face, not on a side
-        top = pos[:, 2] >= 2 * self.cfg["target_half_size"] - self.cfg["top_face_tolerance"]
-        valid = bool((near & top).any() and down_speed >= self.cfg["strike_speed"])
-        return valid, bool((~near).any())
-
     def _tool_touches_fingers(self) -> bool:
         d = self.data
         if d.ncon == 0:
@@ -343,57 +376,13 @@ class ToolHitEnv(gym.Env):
         pad, tool = self._is_pad_geom[geoms], self._is_tool_geom[geoms]
         return bool(((pad[:, 0] & tool[:, 1]) | (pad[:, 1] & tool[:, 0])).any())
 
-    # ------------------------------------------------------------------ keypoints
-    def _tool_keypoints_from_mask(self) -> None:
-        """Choose the 5 tool keypoints as in the paper: tool mask from a segmentation render, farthest
-        point sampling seeded at the hitting point; then fix them on the tool body (ray cast through
-        each chosen pixel) so they are tracked exactly for the rest of the episode."""
-        m, d = self.model, self.data
-        ys, xs = np.nonzero(self.tool_mask())
-        pixels = np.stack([xs + 0.5, ys + 0.5], axis=1)
-        hit_px, _ = project(m, d, self.cam_id, d.site_xpos[self.hit_sites[self.hit_index]][None], self.height, self.width)
-        order = farthest_point_sampling(pixels, hit_px[0], min(len(pixels), 4 * N_TOOL_KEYPOINTS))
-        tool_pos, tool_rot = d.xpos[self.tool_body], d.xmat[self.tool_body].reshape(3, 3)
-        local: list[np.ndarray] = []
-        geomid = np.zeros(1, dtype=np.int32)
-        for i in order:
-            origin, direction = pixel_ray(m, d, self.cam_id, pixels[i], self.height, self.width)
-            dist = mujoco.mj_ray(m, d, origin, direction, self._ray_groups, 1, -1, geomid)
-            if dist < 0 or m.geom_bodyid[geomid[0]] != self.tool_body:
-                continue  # a silhouette pixel whose centre ray grazes past the tool
-            local.append(tool_rot.T @ (origin + dist * direction - tool_pos))
-            if len(local) == N_TOOL_KEYPOINTS:
-                break
-        if len(local) < N_TOOL_KEYPOINTS:
-            raise RuntimeError(f"only {len(local)} tool keypoints found on the {self.tool} mask; is the tool in view?")
-        self.tool_keypoints_local = np.array(local)
-
+    # ------------------------------------------------------------------ keypoints (keypoints.py)
     def keypoints_world(self) -> np.ndarray:
         """(7, 3) metres: hitting point, target point (cube top centre), 5 tool keypoints."""
-        d = self.data
-        tool_pos, tool_rot = d.xpos[self.tool_body], d.xmat[self.tool_body].reshape(3, 3)
-        hit = d.site_xpos[self.hit_sites[self.hit_index]]
-        return np.vstack([hit, self.target_top_world(), tool_pos + self.tool_keypoints_local @ tool_rot.T])
+        return kp.keypoints_world(self)
 
     def _keypoints(self) -> tuple[np.ndarray, np.ndarray]:
-        m, d = self.model, self.data
-        pts = self.keypoints_world()
-        px, depth = project(m, d, self.cam_id, pts, self.height, self.width)
-        inside = (depth > 0) & (px[:, 0] >= 0) & (px[:, 0] < self.width) & (px[:, 1] >= 0) & (px[:, 1] < self.height)
-        cam = d.cam_xpos[self.cam_id]
-        vec = pts - cam
-        dist_pt = np.linalg.norm(vec, axis=1)
-        geomid = np.full(N_KEYPOINTS, -1, dtype=np.int32)
-        dist = np.full(N_KEYPOINTS, -1.0)
-        mujoco.mj_multiRay(m, d, cam, (vec / dist_pt[:, None]).ravel(), self._ray_groups, 1, -1, geomid, dist,
-                           None, N_KEYPOINTS, 10.0)
-        hit_body = np.where(geomid >= 0, m.geom_bodyid[np.maximum(geomid, 0)], -1)
-        # not occluded: nothing hit before the point, or the first hit is the point's own body within
-        # the tool's thickness (points on the far face of a 3 cm book still count as visible)
-        clear = (dist < 0) | (dist >= dist_pt - 0.005)
-        own = (hit_body == self._keypoint_owner) & (dist >= dist_pt - 0.035)
-        visible = (inside & (clear | own)).astype(np.float32)
-        return px.astype(np.float32), visible
+        return kp.project_keypoints(self)
 
     # ------------------------------------------------------------------ observation
     def _agent_pos(self) -> np.ndarray:
@@ -405,8 +394,9 @@ class ToolHitEnv(gym.Env):
         ).astype(np.float32)
 
     def _get_obs(self) -> dict[str, Any]:
-        kp, vis = self._keypoints()
-        obs: dict[str, Any] = {"agent_pos": self._agent_pos(), "keypoints": kp, "keypoints_visible": vis}
+        px, vis = self._keypoints()
+        obs: dict[str, Any] = {"agent_pos": self._agent_pos(), "keypoints": px, "keypoints_visible": vis,
+                               "environment_state": self._env_state.copy()}
         if "pixels" in self.obs_type:
             self._last_frame = self._render_rgb()
             obs["pixels"] = {"agentview": self._last_frame}
@@ -418,7 +408,8 @@ class ToolHitEnv(gym.Env):
             "tool_dropped": bool(dropped),
             "wrong_part_contact": bool(wrong_contact),
             "hit_index": self.hit_index,
-            "hit_point_name": self.spec_tool.hit_points[self.hit_index].name,
+            "hit_point_local": hit_point_local(self.spec_tool, self.hit_index),
+            "strike_pitch": self.hit_pitch,
             "target_pos": self.data.mocap_pos[self.target_mocap].copy(),
             "tool": self.tool,
             "setting": self.setting,
@@ -458,17 +449,23 @@ class ToolHitEnv(gym.Env):
         return self._render_buffer("depth")
 
     # ------------------------------------------------------------------ helpers for planners, scripts and tests
-    def strike_rotation(self, hit_index: int | None = None) -> np.ndarray:
-        """World rotation (3, 3) of the grip site that tilts the tool, about the finger axis, from its
-        grasp pitch to the strike pitch of candidate `hit_index` (default: the designated one)."""
-        hit_index = self.hit_index if hit_index is None else hit_index
-        r_site = self.data.site_xmat[self.grip_site].reshape(3, 3).copy()
-        grasp = np.deg2rad(SETTING_POSES[self.setting]["grasp_pitch_deg"])
-        # the tool's y axis is minus the finger axis, hence the sign
-        return axis_angle_matrix(r_site[:, 1], -(strike_pitch(self.spec_tool, hit_index) - grasp)) @ r_site
+    def strike_rotation(self, pitch: float | None = None) -> np.ndarray:
+        """World rotation (3, 3) of the grip site that turns the tool, about its axis across the grip,
+        to `pitch` (radians; default: the designated hitting point's strike pitch), from the tool's
+        actual pose (so a tool that slipped in the fingers is still brought to its strike pitch)."""
+        pitch = self.hit_pitch if pitch is None else float(pitch)
+        d = self.data
+        r_site = d.site_xmat[self.grip_site].reshape(3, 3).copy()
+        r_tool = d.xmat[self.tool_body].reshape(3, 3)
+        axis = r_tool[:, 1]
+        strike_down = r_tool @ np.array([np.sin(pitch), 0.0, -np.cos(pitch)])  # must become world -z
+        v1 = strike_down - (strike_down @ axis) * axis
+        v2 = np.array([0.0, 0.0, -1.0]) - (-axis[2]) * axis
+        angle = np.arctan2(axis @ np.cross(v1, v2), v1 @ v2)
+        return axis_angle_matrix(axis, angle) @ r_site
 
     def hit_point_world(self) -> np.ndarray:
-        return self.data.site_xpos[self.hit_sites[self.hit_index]].copy()
+        return self.data.site_xpos[self.hit_site].copy()
 
     def target_top_world(self) -> np.ndarray:
         """The target point: the cube's top-face centre, metres."""
@@ -483,20 +480,23 @@ class ToolHitEnv(gym.Env):
             "ctrl": d.ctrl.copy(), "mocap_pos": d.mocap_pos.copy(), "mocap_quat": d.mocap_quat.copy(),
             "qacc_warmstart": d.qacc_warmstart.copy(),
             "hit_index": self.hit_index, "tool_keypoints_local": self.tool_keypoints_local.copy(),
+            "env_state": self._env_state.copy(),
             "steps": self._steps, "no_grip_steps": self._no_grip_steps,
             "np_random": self._np_random,
         }
 
     def __setstate__(self, state):
         self.__init__(**state["kwargs"])
+        self.hit_index = state["hit_index"]
+        self._set_hit_site()
         d = self.data
         d.time = state["time"]
         for key in ("qpos", "qvel", "act", "ctrl", "mocap_pos", "mocap_quat", "qacc_warmstart"):
             getattr(d, key)[:] = state[key]
         mujoco.mj_forward(self.model, d)
         d.qacc_warmstart[:] = state["qacc_warmstart"]  # mj_forward rewrote it
-        self.hit_index = state["hit_index"]
         self.tool_keypoints_local = state["tool_keypoints_local"]
+        self._env_state = state["env_state"]
         self._steps, self._no_grip_steps = state["steps"], state["no_grip_steps"]
         self._np_random = state["np_random"]
 

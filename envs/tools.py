@@ -1,4 +1,4 @@
-"""The seven FORGE tools as data: primitive geoms, masses, grasp region and candidate hitting points.
+"""The seven FORGE tools as data: primitive geoms, masses and grasp region.
 
 Tool frame (metres): origin at the grasp centre (the point midway between the finger pads), x along
 the tool's long axis away from the hand, y across the grip (the finger closing axis), z "up" in the
@@ -7,8 +7,8 @@ held pose of setting 1. `envs/scene.py` turns these specs into MuJoCo bodies wit
 Shapes, sizes and masses follow the real objects of the paper's benchmark (Sec. 4.1, Fig. 3): a claw
 hammer, a T-shaped object, a (hand) pickaxe, a YCB-style mustard bottle, a kitchen scoop, a shoe
 and a hardback book. Masses are those of light real objects the Panda can swing (<= 0.5 kg).
-Candidate hitting points lie on each tool's boundary; each is named and its position is derived
-from a geom (so it stays on the surface if a size is edited).
+Hitting points are not listed here: every reset samples one along the tool's boundary from the
+geoms (`hitpoints.py`), so they follow any edit of a size.
 """
 
 from __future__ import annotations
@@ -57,19 +57,11 @@ class GeomSpec:
 
 
 @dataclass(frozen=True)
-class HitPoint:
-    name: str
-    geom: str  # the geom it lies on
-    local: tuple[float, float, float]  # position in that geom's frame, metres
-
-
-@dataclass(frozen=True)
 class ToolSpec:
     name: str
     description: str
     geoms: tuple[GeomSpec, ...]
     grasp_geom: str  # the geom squeezed by the fingers (its y half-size is the half grip width)
-    hit_points: tuple[HitPoint, ...]
     friction: float = 1.2
     extra: dict = field(default_factory=dict)
 
@@ -90,10 +82,6 @@ class ToolSpec:
         # a box's y half-size; a capsule's or cylinder's radius (their axis lies in the x-z plane)
         return float(g.size[1] if g.type == "box" else g.size[0])
 
-    def hit_point_positions(self) -> np.ndarray:
-        """Candidate hitting points in the tool frame: (N, 3) metres."""
-        return np.array([self.geom(h.geom).to_tool(h.local) for h in self.hit_points])
-
     def surface_samples(self) -> np.ndarray:
         return np.concatenate([g.surface_samples() for g in self.geoms])
 
@@ -103,8 +91,8 @@ STEEL = (0.55, 0.57, 0.62, 1.0)
 RUBBER = (0.12, 0.12, 0.14, 1.0)
 
 
-def _spec(name, description, geoms, grasp, hits, **kw) -> ToolSpec:
-    return ToolSpec(name, description, tuple(geoms), grasp, tuple(HitPoint(*h) for h in hits), **kw)
+def _spec(name, description, geoms, grasp, **kw) -> ToolSpec:
+    return ToolSpec(name, description, tuple(geoms), grasp, **kw)
 
 
 TOOL_SPECS: dict[str, ToolSpec] = {
@@ -119,10 +107,6 @@ TOOL_SPECS: dict[str, ToolSpec] = {
             GeomSpec("claw", "box", (0.01, 0.011, 0.028), (0.242, 0.0, 0.06), pitch_deg=-25, mass=0.03, rgba=STEEL),
         ],
         "handle",
-        [
-            ("face", "face", (0.0, 0.0, -0.012)),
-            ("butt", "handle", (-0.145, 0.0, -0.016)),
-        ],
     ),
     # T-shaped object (the paper's "tobject"): a 20 cm stem ending in a 16 cm crossbar, 0.2 kg.
     "tobject": _spec(
@@ -133,10 +117,6 @@ TOOL_SPECS: dict[str, ToolSpec] = {
             GeomSpec("bar", "box", (0.012, 0.012, 0.08), (0.172, 0.0, 0.0), mass=0.12, rgba=(0.2, 0.45, 0.8, 1)),
         ],
         "stem",
-        [
-            ("bar_low_end", "bar", (0.0, 0.0, -0.08)),
-            ("stem_end", "stem", (-0.1, 0.0, -0.012)),
-        ],
     ),
     # Hand pickaxe, 0.5 kg: 32 cm handle, curved steel head with a pick (down) and an adze (up).
     "pickaxe": _spec(
@@ -148,10 +128,6 @@ TOOL_SPECS: dict[str, ToolSpec] = {
             GeomSpec("adze", "box", (0.011, 0.013, 0.06), (0.272, 0.0, 0.055), pitch_deg=-20, mass=0.15, rgba=STEEL),
         ],
         "handle",
-        [
-            ("pick_tip", "pick", (0.0, 0.0, -0.075)),
-            ("butt", "handle", (-0.16, 0.0, -0.016)),
-        ],
     ),
     # Mustard bottle (YCB 006, 19 x 9.5 x 6 cm) held across its 6 cm depth near its base, 0.4 kg.
     "mustard": _spec(
@@ -163,11 +139,6 @@ TOOL_SPECS: dict[str, ToolSpec] = {
             GeomSpec("cap", "capsule", (0.011, 0.012), (0.16, 0.0, 0.02), pitch_deg=90, mass=0.02, rgba=(0.9, 0.1, 0.1, 1)),
         ],
         "body",
-        [
-            ("base_edge", "body", (-0.075, 0.0, -0.045)),
-            ("front_edge", "body", (0.075, 0.0, -0.045)),
-            ("cap_tip", "cap", (0.0, 0.0, 0.023)),
-        ],
     ),
     # Kitchen scoop, 0.1 kg: 16 cm handle and a 10 x 6 cm bowl.
     "scoop": _spec(
@@ -179,11 +150,6 @@ TOOL_SPECS: dict[str, ToolSpec] = {
             GeomSpec("lip", "box", (0.004, 0.03, 0.02), (0.214, 0.0, -0.01), mass=0.01, rgba=STEEL),
         ],
         "handle",
-        [
-            ("bowl_front", "lip", (0.004, 0.0, -0.02)),
-            ("bowl_back", "bowl", (-0.05, 0.0, -0.012)),
-            ("handle_end", "handle", (0.0, 0.0, -0.086)),
-        ],
     ),
     # Shoe (EU 42-ish, 27 cm sole), 0.35 kg, held by the heel counter.
     "shoe": _spec(
@@ -195,11 +161,6 @@ TOOL_SPECS: dict[str, ToolSpec] = {
             GeomSpec("sole", "box", (0.135, 0.046, 0.012), (0.105, 0.0, -0.077), mass=0.16, rgba=RUBBER),
         ],
         "collar",
-        [
-            ("toe", "sole", (0.135, 0.0, -0.012)),
-            ("heel", "sole", (-0.135, 0.0, -0.012)),
-            ("sole_middle", "sole", (0.0, 0.0, -0.012)),
-        ],
     ),
     # Hardback book, 23 x 16 x 3 cm, 0.4 kg, held by a corner of its top edge.
     "book": _spec(
@@ -209,34 +170,5 @@ TOOL_SPECS: dict[str, ToolSpec] = {
             GeomSpec("block", "box", (0.08, 0.015, 0.115), (0.06, 0.0, -0.09), mass=0.4, rgba=(0.7, 0.15, 0.2, 1)),
         ],
         "block",
-        [
-            ("front_corner", "block", (0.08, 0.0, -0.115)),
-            ("back_corner", "block", (-0.08, 0.0, -0.115)),
-            ("bottom_middle", "block", (0.0, 0.0, -0.115)),
-        ],
     ),
 }
-
-
-def strike_pitch(spec: ToolSpec, hit_index: int, margin: float = 0.008, radius: float = 0.02) -> float:
-    """Smallest tool pitch (radians, about the tool y axis) at which the candidate hitting point can be
-    brought down onto the target first.
-
-    Works in the tool's x-z silhouette plane (the y extent is the tool's thickness across the grip).
-    Preferred: the point is the lowest of the tool by `margin` metres, all points further than
-    `radius` from it in x-z being higher (an edge or a corner). Otherwise a pitch where nothing is
-    lower than it (a flat face: the overhanging rest of the face is over the target's top, not the
-    table). Raises ValueError if no pitch in [-70, 70] degrees does either."""
-    hit = spec.hit_point_positions()[hit_index][[0, 2]]
-    pts = spec.surface_samples()[:, [0, 2]]
-    pts = pts[np.linalg.norm(pts - hit, axis=1) > radius]
-    degrees = sorted(np.arange(-70.0, 70.5, 1.0), key=abs)
-    for tolerance in (margin, -1e-4):
-        for deg in degrees:
-            a = np.deg2rad(deg)
-            # height after rotating by `a` about y (a positive pitch lowers the +x end)
-            hit_z = -np.sin(a) * hit[0] + np.cos(a) * hit[1]
-            pts_z = -np.sin(a) * pts[:, 0] + np.cos(a) * pts[:, 1]
-            if hit_z + tolerance <= pts_z.min():
-                return float(a)
-    raise ValueError(f"hitting point {spec.hit_points[hit_index].name!r} of {spec.name} is never the lowest point")

@@ -13,10 +13,11 @@ from dataclasses import dataclass, field
 import gymnasium as gym
 from lerobot.configs.types import FeatureType, PolicyFeature
 from lerobot.envs.configs import EnvConfig
-from lerobot.utils.constants import ACTION, OBS_IMAGES, OBS_STATE
+from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_IMAGES, OBS_STATE
 
 from gym_toolhit import ENV_ID, SETTINGS, TOOLS
-from gym_toolhit.toolhit import AGENT_POS_DIM, N_KEYPOINTS
+from gym_toolhit.scoring import RULES
+from gym_toolhit.toolhit import AGENT_POS_DIM, ENV_STATE_DIM, N_KEYPOINTS
 
 OBS_KEYPOINTS = "observation.keypoints"
 OBS_KEYPOINTS_VISIBLE = "observation.keypoints_visible"
@@ -36,11 +37,13 @@ class ToolHitEnvConfig(EnvConfig):
     observation_width: int = 128  # agentview image, pixels
     render_mode: str = "rgb_array"
     visual_meshes: bool = False  # render the Panda's full visual meshes (slower) instead of its collision meshes
+    success_rule: str = "strict"  # the paper's scoring; "any_contact" is looser (docs/env.md), not for results
     features: dict[str, PolicyFeature] = field(default_factory=dict)
     features_map: dict[str, str] = field(
         default_factory=lambda: {
             ACTION: ACTION,
             "agent_pos": OBS_STATE,
+            "environment_state": OBS_ENV_STATE,  # first-frame hitting and target points: every method's input
             "keypoints": OBS_KEYPOINTS,
             "keypoints_visible": OBS_KEYPOINTS_VISIBLE,
             "pixels/agentview": f"{OBS_IMAGES}.agentview",
@@ -58,9 +61,12 @@ class ToolHitEnvConfig(EnvConfig):
             raise ValueError(f"env.obs_type: {self.obs_type!r}; choose 'pixels_agent_pos' or 'agent_pos'")
         if self.episode_length < 1:
             raise ValueError(f"env.episode_length must be >= 1, got {self.episode_length}")
+        if self.success_rule not in RULES:
+            raise ValueError(f"env.success_rule: {self.success_rule!r}; choose one of {list(RULES)} ('strict' is the paper's)")
         self.features = {
             ACTION: PolicyFeature(type=FeatureType.ACTION, shape=(7,)),
             "agent_pos": PolicyFeature(type=FeatureType.STATE, shape=(AGENT_POS_DIM,)),
+            "environment_state": PolicyFeature(type=FeatureType.ENV, shape=(ENV_STATE_DIM,)),
             "keypoints": PolicyFeature(type=FeatureType.STATE, shape=(N_KEYPOINTS, 2)),
             "keypoints_visible": PolicyFeature(type=FeatureType.STATE, shape=(N_KEYPOINTS,)),
         }
@@ -77,6 +83,7 @@ class ToolHitEnvConfig(EnvConfig):
             "observation_height": self.observation_height,
             "observation_width": self.observation_width,
             "visual_meshes": self.visual_meshes,
+            "success_rule": self.success_rule,
             "max_episode_steps": self.episode_length,  # consumed by gym.make (TimeLimit)
         }
 

@@ -53,6 +53,8 @@ def test_toolhit_parses_through_lerobot_config_parser():
     assert cfg.type == "toolhit" and cfg.tools == ["scoop", "book"] and cfg.settings == [1, 3]
     assert cfg.features["pixels/agentview"].shape == (64, 128, 3)
     assert cfg.features_map["keypoints"] == "observation.keypoints"
+    assert cfg.features_map["environment_state"] == "observation.environment_state"
+    assert cfg.features["environment_state"].shape == (4,) and cfg.success_rule == "strict"
     for arg, message in [("--env.tools=[wrench]", "env.tools: unknown tool(s) ['wrench']"),
                          ("--env.settings=[0]", "env.settings: unknown setting(s) [0]")]:
         with pytest.raises(Exception) as err:
@@ -72,6 +74,7 @@ def test_create_envs_is_one_group_per_tool_one_task_per_setting():
     vec = envs["book"][3]
     obs, _ = vec.reset(seed=[0, 1])
     assert obs["keypoints"].shape == (2, 7, 2) and obs["agent_pos"].shape == (2, 23)
+    assert obs["environment_state"].shape == (2, 4)
     assert vec.call("task")[0] == "book_setting3" and vec.call("_max_episode_steps")[0] == 200
     assert not np.array_equal(obs["keypoints"][0], obs["keypoints"][1])
     for group in envs.values():
