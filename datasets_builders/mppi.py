@@ -1,8 +1,8 @@
 """Four-stage MPPI demonstration generator for ToolHit-v0 (FORGE, Appx. A.2, Tab. 6).
 
 MPPI optimises the translational command [dx, dy, dz] of ToolHit's action; the rotational command
-comes from servo control towards a per-stage target orientation (the tool tilted to the hitting
-point's strike pitch); the gripper stays closed. Sampled command sequences are rolled out in MuJoCo
+comes from servo control towards the tool turned to the hitting point's strike pitch (from stage 2
+on, once the tool is lifted); the gripper stays closed. Sampled command sequences are rolled out in MuJoCo
 itself, in parallel threads (`mujoco.rollout`), and scored with the paper's stage rewards, written
 below as data (stage -> term -> weight, sharpness, clip) to be read side by side with Tab. 6.
 
@@ -105,7 +105,7 @@ class MPPIConfig:
     back_to_3_xy: float = 0.025  # m; stage 4 falls back to 3 if the point drifts this far
     rot_gain: float = 0.25  # servo: fraction of the orientation error commanded per step (gentle: a fast
     # swing shakes light tools out of the fingers)
-    max_steps: int = 160  # control steps before the attempt counts as a failure
+    max_steps: int = 200  # control steps before the attempt counts as a failure (ToolHit's episode length)
     nthread: int = 2
     stages: dict = field(default_factory=lambda: REWARDS)
 
@@ -132,8 +132,6 @@ class MPPIPlanner:
         self.stage = 1
         self.nominal = np.zeros((self.cfg.horizon, 3))
         self.z0 = env.hit_point_world()[2]
-        # servo target of every stage: the tool tilted to the hitting point's strike pitch
-        self.goal_rot = env.strike_rotation()
         for dd in self._datas:
             dd.mocap_pos[:] = d.mocap_pos
             dd.mocap_quat[:] = d.mocap_quat
@@ -156,7 +154,7 @@ class MPPIPlanner:
             "z_lift": hit[..., 2] - self.z0, "delta_z_lift": hit[..., 2] - prev[..., 2],
             "e_z": np.abs(hit[..., 2] - hover), "neg_delta_z_head": prev[..., 2] - hit[..., 2],
             "delta_e_z": np.abs(prev[..., 2] - hover) - np.abs(hit[..., 2] - hover),
-            "contact": (dxy <= self.env.cfg["success_radius"] * 0.5) & (hit[..., 2] <= t[2] + 0.004)
+            "contact": (dxy <= 0.015) & (hit[..., 2] <= t[2] + 0.004)
             & (prev[..., 2] - hit[..., 2] > 0.0),
         }
 
@@ -184,8 +182,14 @@ class MPPIPlanner:
         """Servo rotation commands (horizon, 3), in action units, extrapolated over the horizon."""
         env, c = self.env, self.cfg
         scale = env.cfg["action_scale"]["rot"]
-        err = rotation_error(self.goal_rot, env.data.site_xmat[env.grip_site])
+        # servo target of every stage: the tool turned to the hitting point's strike pitch, from the
+        # tool's actual pose (closed loop, so a slip in the fingers is corrected)
+        err = rotation_error(env.strike_rotation(), env.data.site_xmat[env.grip_site])
         out = np.zeros((c.horizon, 3))
+        if self.stage == 1:
+            # lift first, turn after: turning a long tool to its strike pitch at the start height can
+            # swing one end onto the cube (a wrong-part contact ends the episode)
+            return out
         for k in range(c.horizon):
             cmd = np.clip(c.rot_gain * err / scale, -1.0, 1.0)
             out[k] = cmd
@@ -219,8 +223,7 @@ class MPPIPlanner:
         mujoco.mj_getState(m, d, state0, self._state_spec)
         _, sensordata = self._pool.rollout(m, self._datas, np.tile(state0, (c.samples, 1)), ctrl,
                                            nstep=c.horizon * self._sub)
-        hit_idx = slice(3 * env.hit_index, 3 * env.hit_index + 3)
-        hits = sensordata[:, self._sub - 1 :: self._sub, hit_idx]  # (samples, horizon, 3) at step ends
+        hits = sensordata[:, self._sub - 1 :: self._sub, :3]  # the "hit_pos" sensor (samples, horizon, 3) at step ends
         prev = np.concatenate([np.broadcast_to(env.hit_point_world(), (c.samples, 1, 3)), hits[:, :-1]], axis=1)
         rewards = self.reward(self.stage, hits, prev)  # (samples, horizon)
         returns = (rewards * c.discount ** np.arange(c.horizon)).sum(axis=1)
@@ -255,8 +258,9 @@ def plan_episode(env: ToolHitEnv, seed: int, cfg: MPPIConfig | None = None,
             planner.close()
     return {
         "seed": int(seed), "tool": env.tool, "setting": env.setting, "success": bool(info["is_success"]),
-        "tool_dropped": bool(info["tool_dropped"]), "hit_index": int(env.hit_index),
-        "hit_point_name": env.spec_tool.hit_points[env.hit_index].name,
+        "tool_dropped": bool(info["tool_dropped"]), "wrong_part_contact": bool(info["wrong_part_contact"]),
+        "hit_index": int(env.hit_index), "hit_point_local": [float(x) for x in info["hit_point_local"]],
+        "strike_pitch": float(env.hit_pitch),
         "target_pos": [float(x) for x in env.data.mocap_pos[env.target_mocap]],
         "actions": np.asarray(actions, dtype=np.float32).tolist(), "stages": stages,
     }
