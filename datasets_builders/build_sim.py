@@ -1,9 +1,14 @@
-"""forge-build-sim: MPPI demonstrations of ToolHit-v0 -> one LeRobotDataset v3.
+"""forge-build-sim: MPPI demonstrations of ToolHit-v0 -> LeRobotDatasets v3: all tools, and the
+paper's split.
 
     forge-build-sim --tools all --settings 1,2,3 --episodes 30 --root DIR --repo-id USER/toolhit
 
 The paper's simulation data (Appx. A.2, Tab. 5): for every tool and setting, `--episodes` successful
-MPPI demonstrations, each with its own random target cube and hitting point (from its seed).
+MPPI demonstrations, each with its own random target cube and hitting point on the tool's boundary
+(from its seed). DIR holds every episode (stage 1, action-free: all tools); DIR_seen (repo
+USER/toolhit_seen) the seen tools' episodes (stage 2 and the baselines) and DIR_unseen the held-out
+tools', each written by LeRobot's own `split_dataset` with its own meta/stats.json, so no stage-2 or
+baseline run normalises with unseen-tool data.
 
 Two phases, both resumable:
 1. plan: every MPPI attempt (seed, success, actions) is written atomically to `DIR.build/` as soon as
@@ -11,8 +16,9 @@ Two phases, both resumable:
    seed. Only successful attempts are kept; each tool/setting gets at most
    `--max-attempts-factor x --episodes` attempts, then the build stops with a clear message.
 2. assemble: the kept episodes are replayed from their seeds (the env is deterministic) with the
-   camera on, and written by LeRobot's own writer into `DIR.tmp/`, which is renamed to `DIR` only
-   once finalized: `DIR` is either absent or a complete dataset.
+   camera on, and written by LeRobot's own writer into `DIR.tmp/`, split into `DIR_seen.tmp/` and
+   `DIR_unseen.tmp/`, which are renamed to their names, `DIR` last, only once finalized: `DIR` is
+   either absent or complete, with its splits beside it.
 """
 
 from __future__ import annotations
@@ -31,13 +37,15 @@ import numpy as np
 from tqdm import tqdm
 
 from gym_toolhit import SETTINGS, TOOLS, ToolHitEnv
-from gym_toolhit.toolhit import AGENT_POS_DIM, N_KEYPOINTS
+from gym_toolhit.toolhit import AGENT_POS_DIM, ENV_STATE_DIM, N_KEYPOINTS
 
 from .mppi import MPPIConfig, MPPIPlanner, plan_episode
 
 HORIZON = 8  # H: future keypoint frames per sample (FORGE System 2's prediction window)
 SEEN_TOOLS = ("hammer", "tobject", "pickaxe", "mustard")  # stage-2 (action) training tools, Sec. 4.1
-BUILD_FORMAT = 1
+UNSEEN_TOOLS = ("scoop", "shoe", "book")  # held out (Sec. 4.1)
+SPLITS = {"seen": SEEN_TOOLS, "unseen": UNSEEN_TOOLS}  # written as DIR_seen, DIR_unseen
+BUILD_FORMAT = 2  # 2: boundary hitting points, strict scoring, flat keypoint features, split datasets
 PAPER_URL = "https://chuhaozhou99.github.io/FORGE/"
 
 
@@ -45,17 +53,28 @@ class BuildError(RuntimeError):
     """A problem with the inputs or the output folders; the message says what to do."""
 
 
+KEYPOINT_NAMES = ["hit", "target"] + [f"tool{i}" for i in range(N_KEYPOINTS - 2)]
+
+
 def keypoint_features() -> dict:
-    """FORGE's keypoint features, the same in the sim and the real-data builders."""
+    """FORGE's keypoint features, the same in the sim and the real-data builders. Flat vectors with
+    names, as LeRobot's own datasets store state (its edit tools and viewer handle 1-D features; the
+    (7, 2) / (8, 7, 2) arrays hit huggingface/lerobot#2445); the policy reshapes them. Layout:
+    keypoints[2k:2k+2] = (x, y) of point k; keypoints_future[14h + 2k : 14h + 2k + 2] = point k at t+1+h."""
+    xy = [f"{k}_{a}" for k in KEYPOINT_NAMES for a in "xy"]
     return {
-        "observation.keypoints": {"dtype": "float32", "shape": (N_KEYPOINTS, 2), "names": ["keypoint", "xy"]},
-        "observation.keypoints_visible": {"dtype": "float32", "shape": (N_KEYPOINTS,), "names": None},
+        "observation.keypoints": {"dtype": "float32", "shape": (2 * N_KEYPOINTS,), "names": xy},
+        "observation.keypoints_visible": {"dtype": "float32", "shape": (N_KEYPOINTS,), "names": KEYPOINT_NAMES},
         "observation.keypoints_future": {
-            "dtype": "float32", "shape": (HORIZON, N_KEYPOINTS, 2), "names": ["step", "keypoint", "xy"],
+            "dtype": "float32", "shape": (HORIZON * N_KEYPOINTS * 2,),
+            "names": [f"t{h + 1}_{n}" for h in range(HORIZON) for n in xy],
         },
         # not an observation.* key: a training mask, never normalised or fed to a policy as state
-        "keypoints_future_is_pad": {"dtype": "bool", "shape": (HORIZON,), "names": None},
+        "keypoints_future_is_pad": {"dtype": "bool", "shape": (HORIZON,), "names": [f"t{h + 1}" for h in range(HORIZON)]},
     }
+
+
+ENV_STATE_FEATURE = {"dtype": "float32", "shape": (ENV_STATE_DIM,), "names": ["hit_x", "hit_y", "target_x", "target_y"]}
 
 
 ACTION_FEATURE = {"dtype": "float32", "shape": (7,), "names": ["dx", "dy", "dz", "rx", "ry", "rz", "gripper"]}
@@ -67,11 +86,15 @@ def features(image_size: int) -> dict:
             "dtype": "video", "shape": (image_size, image_size, 3), "names": ["height", "width", "channels"],
         },
         "observation.state": {"dtype": "float32", "shape": (AGENT_POS_DIM,), "names": None},
+        # the initial (first-frame) hitting and target points, pixels: what every method is told
+        "observation.environment_state": ENV_STATE_FEATURE,
         **keypoint_features(),
         "action": ACTION_FEATURE,
         "tool_index": {"dtype": "int64", "shape": (1,), "names": None},  # index into TOOLS
         "setting": {"dtype": "int64", "shape": (1,), "names": None},
-        "hit_index": {"dtype": "int64", "shape": (1,), "names": None},  # candidate hitting point of the tool
+        "hit_index": {"dtype": "int64", "shape": (1,), "names": None},  # row of hitpoints.boundary_table
+        "hit_point": {"dtype": "float32", "shape": (3,), "names": ["x", "y", "z"]},  # tool frame, m
+        "strike_pitch": {"dtype": "float32", "shape": (1,), "names": None},  # rad, about the finger axis
         "target_pos": {"dtype": "float32", "shape": (3,), "names": ["x", "y", "z"]},  # cube centre, m
     }
 
@@ -142,6 +165,10 @@ def paper_card() -> dict:
     }
 
 
+def split_root(root: Path, split: str) -> Path:
+    return root.with_name(f"{root.name}_{split}")
+
+
 class SimBuilder:
     def __init__(self, tools, settings, episodes, root, repo_id, image_size=128, max_attempts_factor=3,
                  mppi: MPPIConfig | None = None):
@@ -152,6 +179,8 @@ class SimBuilder:
         self.repo_id, self.image_size = repo_id, int(image_size)
         self.max_attempts = max(1, int(max_attempts_factor * self.episodes))
         self.mppi = mppi or MPPIConfig()
+        # every field that changes what is built; the MPPI thread count only changes the speed
+        # (mujoco.rollout is deterministic per sample), so it is recorded but not compared
         self.manifest = {
             "format": BUILD_FORMAT, "repo_id": repo_id, "tools": self.tools, "settings": self.settings,
             "episodes": self.episodes, "image_size": self.image_size,
@@ -159,9 +188,20 @@ class SimBuilder:
         }
 
     # ------------------------------------------------------------------ checks
+    def split_roots(self) -> dict[str, Path]:
+        return {name: split_root(self.root, name) for name, tools in SPLITS.items() if set(tools) & set(self.tools)}
+
     def check_outputs(self) -> bool:
         """True if the dataset is already complete; raises BuildError on conflicting outputs."""
-        return check_resumable(self.work, self.root, self.manifest, "build", "forge-build-sim")
+        done = check_resumable(self.work, self.root, self.manifest, "build", "forge-build-sim")
+        for name, path in self.split_roots().items():
+            if done and not (path / "meta" / "info.json").exists():
+                raise BuildError(f"{self.root} is complete but its split {path} is missing; delete {self.root} and "
+                                 f"rerun the same command to reassemble (the MPPI attempts in {self.work} are kept)")
+            if not done and path.exists():
+                raise BuildError(f"{path} exists but {self.root} is not a finished build; choose a new --root or "
+                                 f"delete {path}")
+        return done
 
     # ------------------------------------------------------------------ phase 1: plan
     def plan(self) -> dict[tuple[str, int], dict]:
@@ -169,6 +209,9 @@ class SimBuilder:
         mp = self.work / "manifest.json"
         if not mp.exists():
             write_json_atomic(mp, {**self.manifest, "complete": False})
+        old = json.loads(mp.read_text())
+        threads = sorted(set(old.get("mppi_threads_used", [])) | {self.mppi.nthread})
+        write_json_atomic(mp, {**old, "mppi_threads_used": threads})
         stats = {}
         for tool in self.tools:
             for setting in self.settings:
@@ -221,8 +264,12 @@ class SimBuilder:
     def assemble(self) -> None:
         from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-        if self.tmp.exists():
-            shutil.rmtree(self.tmp)  # a killed assembly: redo it from the kept attempts
+        from lerobot.datasets.dataset_tools import split_dataset
+
+        split_tmps = {name: p.with_name(p.name + ".tmp") for name, p in self.split_roots().items()}
+        for stale in [self.tmp, self.tmp.with_name(self.tmp.name + "_splits"), *split_tmps.values()]:
+            if stale.exists():
+                shutil.rmtree(stale)  # a killed assembly: redo it from the kept attempts
         ds = LeRobotDataset.create(repo_id=self.repo_id, fps=ToolHitEnv.metadata["render_fps"],
                                    features=features(self.image_size),
                                    root=self.tmp, robot_type="panda", use_videos=True)
@@ -236,7 +283,7 @@ class SimBuilder:
                     for rec in tqdm(self.accepted(tool, setting), desc=f"write {tool} s{setting}", unit="ep"):
                         self._write_episode(ds, env, rec)
                         episodes_meta.append({k: rec[k] for k in ("tool", "setting", "seed", "hit_index",
-                                                                  "hit_point_name", "target_pos")}
+                                                                  "hit_point_local", "strike_pitch", "target_pos")}
                                              | {"episode_index": len(episodes_meta), "length": len(rec["actions"])})
                     env.close()
                 ranges[tool] = [start, len(episodes_meta)]
@@ -245,14 +292,29 @@ class SimBuilder:
         meta = self.tmp / "meta"
         seen = [i for t in SEEN_TOOLS if t in ranges for i in range(*ranges[t])]
         (meta / "toolhit_episodes.jsonl").write_text("".join(json.dumps(e) + "\n" for e in episodes_meta))
+        split_episodes = {name: [i for t in SPLITS[name] if t in ranges for i in range(*ranges[t])] for name in split_tmps}
         (meta / "toolhit_splits.json").write_text(json.dumps({
             "episode_ranges_per_tool": ranges,
             "stage1_keypoints_all_tools": list(range(len(episodes_meta))),
             "stage2_actions_seen_tools": seen,
             "seen_tools": [t for t in SEEN_TOOLS if t in ranges],
+            "split_datasets": {name: {"root": str(self.split_roots()[name]), "repo_id": f"{self.repo_id}_{name}",
+                                      "tools": [t for t in SPLITS[name] if t in ranges]} for name in split_tmps},
         }, indent=1))
-        os.replace(self.tmp, self.root)
-        write_json_atomic(self.work / "manifest.json", {**self.manifest, "complete": True})
+        # the split datasets, by LeRobot's own tool: each gets its episodes' aggregated statistics
+        scratch = self.tmp.with_name(self.tmp.name + "_splits")
+        full = LeRobotDataset(self.repo_id, root=self.tmp)
+        split_dataset(full, {name: eps for name, eps in split_episodes.items()}, output_dir=scratch)
+        for name, eps in split_episodes.items():
+            own = [episodes_meta[i] | {"episode_index": j, "source_episode_index": i} for j, i in enumerate(eps)]
+            (scratch / name / "meta" / "toolhit_episodes.jsonl").write_text("".join(json.dumps(e) + "\n" for e in own))
+            os.replace(scratch / name, split_tmps[name])
+        shutil.rmtree(scratch)
+        for name, path in split_tmps.items():
+            os.replace(path, self.split_roots()[name])
+        os.replace(self.tmp, self.root)  # last: DIR exists only with its splits beside it
+        old = json.loads((self.work / "manifest.json").read_text())
+        write_json_atomic(self.work / "manifest.json", {**old, **self.manifest, "complete": True})
 
     def _write_episode(self, ds, env: ToolHitEnv, rec: dict) -> None:
         obs, _ = env.reset(seed=rec["seed"])
@@ -272,14 +334,17 @@ class SimBuilder:
             ds.add_frame({
                 "observation.images.agentview": o["pixels"]["agentview"],
                 "observation.state": o["agent_pos"],
-                "observation.keypoints": o["keypoints"],
+                "observation.environment_state": o["environment_state"],
+                "observation.keypoints": o["keypoints"].reshape(-1),
                 "observation.keypoints_visible": o["keypoints_visible"],
-                "observation.keypoints_future": future[t],
+                "observation.keypoints_future": future[t].reshape(-1),
                 "keypoints_future_is_pad": pad[t],
                 "action": action,
                 "tool_index": np.array([tool_index]),
                 "setting": np.array([rec["setting"]]),
                 "hit_index": np.array([rec["hit_index"]]),
+                "hit_point": np.asarray(rec["hit_point_local"], dtype=np.float32),
+                "strike_pitch": np.array([rec["strike_pitch"]], dtype=np.float32),
                 "target_pos": np.asarray(rec["target_pos"], dtype=np.float32),
                 "task": env.task_description,
             })
@@ -289,9 +354,15 @@ class SimBuilder:
     def push_to_hub(self, private: bool = False) -> None:
         from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
+        tags = ["forge", "toolhit", "tool-use", "keypoints", "mujoco", "mppi"]
         ds = LeRobotDataset(self.repo_id, root=self.root)
-        ds.push_to_hub(tags=["forge", "toolhit", "tool-use", "keypoints", "mujoco", "mppi"], license="apache-2.0",
-                       private=private, **dataset_card_kwargs(self))
+        ds.push_to_hub(tags=tags, license="apache-2.0", private=private, **dataset_card_kwargs(self))
+        for name, path in self.split_roots().items():
+            split = LeRobotDataset(f"{self.repo_id}_{name}", root=path)
+            card = dataset_card_kwargs(self)
+            card["dataset_description"] = (f"The {name}-tool split ({', '.join(SPLITS[name])}) of {self.repo_id}, with "
+                                           f"its own statistics.\n\n" + card["dataset_description"])
+            split.push_to_hub(tags=tags, license="apache-2.0", private=private, **card)
 
 
 def dataset_card_kwargs(builder: SimBuilder) -> dict:
@@ -303,11 +374,14 @@ def dataset_card_kwargs(builder: SimBuilder) -> dict:
         "position and hitting point. Demonstrations were generated by a four-stage MPPI planner in MuJoCo "
         "(ToolHit-v0, package lerobot_policy_forge) and only successful ones are kept.\n\n"
         "Features: `observation.images.agentview` (video), `observation.state` (joint pos/vel, grip pose, "
-        "fingers), `observation.keypoints` (7, 2) pixels [hitting point, target point, 5 tool keypoints from "
-        "mask + farthest point sampling], `observation.keypoints_visible`, `observation.keypoints_future` "
-        f"(8, 7, 2): the next 8 keypoint frames, with `keypoints_future_is_pad`; `action` (7): "
-        "end-effector delta position, delta rotation (axis-angle) and gripper in [-1, 1] at 20 Hz; per frame "
-        "`tool_index`, `setting`, `hit_index`, `target_pos`.\n\n"
+        "fingers), `observation.environment_state` (4): the first frame's hitting and target points in pixels "
+        "(what every method is told), `observation.keypoints` (14) pixels, named: [hitting point, target point, "
+        "5 tool keypoints from mask + farthest point sampling] x (x, y), `observation.keypoints_visible` (7), "
+        "`observation.keypoints_future` (112): the next 8 keypoint frames, with `keypoints_future_is_pad`; "
+        "`action` (7): end-effector delta position, delta rotation (axis-angle) and gripper in [-1, 1] at 20 Hz; "
+        "per frame `tool_index`, `setting`, `hit_index`, `hit_point` (tool frame), `strike_pitch`, `target_pos`. "
+        "The hitting point of every episode is sampled along the tool's boundary; a success is a downward strike "
+        "with that point while the tool is held.\n\n"
         f"Split (meta/toolhit_splits.json): stage 1 (keypoints, action-free) uses all episodes; stage 2 "
         f"(actions) uses the seen tools {splits['seen_tools']}, episode ranges {splits['episode_ranges_per_tool']}."
     )
@@ -344,6 +418,8 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--mppi-horizon", type=int, default=d.horizon)
     p.add_argument("--mppi-temperature", type=float, default=d.temperature)
     p.add_argument("--mppi-noise", type=float, default=d.noise)
+    p.add_argument("--mppi-threads", type=int, default=d.nthread,
+                   help="threads for MPPI's batched rollouts (speed only: the demos are the same)")
     args = p.parse_args(argv)
     try:
         tools = _parse_list(args.tools, TOOLS, "tools")
@@ -356,8 +432,10 @@ def main(argv: list[str] | None = None) -> None:
             raise BuildError(f"--repo-id {args.repo_id!r}: use the form USER/NAME")
         if min(args.mppi_samples, args.mppi_horizon) < 1 or args.mppi_temperature <= 0 or args.mppi_noise <= 0:
             raise BuildError("--mppi-samples/--mppi-horizon must be >= 1 and --mppi-temperature/--mppi-noise > 0")
+        if args.mppi_threads < 1:
+            raise BuildError("--mppi-threads must be >= 1")
         cfg = MPPIConfig(samples=args.mppi_samples, horizon=args.mppi_horizon, temperature=args.mppi_temperature,
-                         noise=args.mppi_noise)
+                         noise=args.mppi_noise, nthread=args.mppi_threads)
         b = SimBuilder(tools, settings, args.episodes, args.root, args.repo_id, args.image_size,
                        args.max_attempts_factor, cfg)
         start = time.perf_counter()
@@ -372,7 +450,9 @@ def main(argv: list[str] | None = None) -> None:
                       f"{s['seconds'] / max(s['kept'], 1):.1f} s per kept demo")
         if args.push_to_hub:
             b.push_to_hub(private=args.private)
-        print(f"dataset: {b.root} (LeRobotDataset('{b.repo_id}', root='{b.root}'))")
+        print(f"dataset: {b.root} (LeRobotDataset('{b.repo_id}', root='{b.root}')), all tools: stage 1")
+        for name, path in b.split_roots().items():
+            print(f"  split {name}: {path} (repo_id {b.repo_id}_{name})" + (": stage 2 and baselines" if name == "seen" else ""))
     except BuildError as e:
         print(f"forge-build-sim: error: {e}", file=sys.stderr)
         raise SystemExit(2) from None

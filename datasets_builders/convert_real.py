@@ -36,7 +36,7 @@ from tqdm import tqdm
 
 from gym_toolhit import TOOLS
 
-from .build_sim import (ACTION_FEATURE, BuildError, check_resumable, future_keypoints, keypoint_features, paper_card,
+from .build_sim import (ACTION_FEATURE, ENV_STATE_FEATURE, BuildError, check_resumable, future_keypoints, keypoint_features, paper_card,
                         write_json_atomic)
 from .keypoints2d import CoTracker, LKTracker, ModelLoadError, Sam2Masker, grabcut_mask, tool_keypoints
 from .real_io import DEFAULT_STATE_KEYS, FORMATS, ConvertError, RawEpisode, open_input, state_and_actions
@@ -309,13 +309,15 @@ class RealConverter:
                 ann = cached[name]["annotation"]
                 future, pad = future_keypoints(kps)
                 task = ann.get("task") or ep.task or f"Strike the target point with the hitting point of the {ann['tool']}."
+                env_state = kps[0, :2].reshape(-1).astype(np.float32)  # the annotated first-frame hit and target
                 for t in range(len(frames)):
                     ds.add_frame({
                         f"observation.images.{self.camera}": frames[t],
                         "observation.state": state[t],
-                        "observation.keypoints": kps[t],
+                        "observation.environment_state": env_state,
+                        "observation.keypoints": kps[t].reshape(-1),
                         "observation.keypoints_visible": cached[name]["visible"][t],
-                        "observation.keypoints_future": future[t],
+                        "observation.keypoints_future": future[t].reshape(-1),
                         "keypoints_future_is_pad": pad[t],
                         "action": actions[t],
                         "tool_index": np.array([tools.index(ann["tool"])]),
@@ -342,6 +344,7 @@ class RealConverter:
             f"observation.images.{self.camera}": {"dtype": "video", "shape": (*image_hw, 3),
                                                   "names": ["height", "width", "channels"]},
             "observation.state": {"dtype": "float32", "shape": (state_dim,), "names": None},
+            "observation.environment_state": ENV_STATE_FEATURE,
             **keypoint_features(),
             "action": ACTION_FEATURE,
             "tool_index": {"dtype": "int64", "shape": (1,), "names": None},  # index into meta/forge_real.json tools
@@ -391,9 +394,10 @@ def dataset_card_kwargs(conv: RealConverter) -> dict:
         "Per episode the hitting point and the target point were annotated in the first frame; the tool mask "
         f"({conv.mask}) gave 5 tool keypoints by farthest point sampling seeded at the hitting point, and all 7 "
         f"points were tracked through the video ({'CoTracker3' if conv.tracker == 'cotracker' else 'OpenCV pyramidal Lucas-Kanade with a forward-backward check'}).\n\n"
-        f"Features: `observation.images.{conv.camera}` (video), `observation.state`, `observation.keypoints` "
-        "(7, 2) pixels [hitting point, target point, 5 tool keypoints], `observation.keypoints_visible`, "
-        "`observation.keypoints_future` (8, 7, 2) with `keypoints_future_is_pad`, `action` (7): end-effector delta "
+        f"Features: `observation.images.{conv.camera}` (video), `observation.state`, "
+        "`observation.environment_state` (4): the annotated first-frame hitting and target points, `observation.keypoints` "
+        "(14) pixels [hitting point, target point, 5 tool keypoints] x (x, y), `observation.keypoints_visible`, "
+        "`observation.keypoints_future` (112: 8 steps) with `keypoints_future_is_pad`, `action` (7): end-effector delta "
         "position (/ 0.05 m), delta rotation (axis-angle, / 0.5 rad) and gripper in [-1, 1] (+1 closes), the "
         "convention of the ToolHit-v0 simulation benchmark; `tool_index` (into meta/forge_real.json tools) and "
         "`setting` (the hitting pattern)."

@@ -2,15 +2,16 @@
 
     forge-merge --inputs data/toolhit,data/franka_forge --root data/both --repo-id USER/both
 
-lerobot-train takes one dataset, and LeRobot's own merge (`lerobot-edit-dataset --operation.type=merge`)
-fails on features with more than one dimension such as `observation.keypoints` (7, 2)
-(huggingface/lerobot#2445, open at LeRobot 0.6.1). This copies every frame through LeRobot's writer
-instead: the same features (those not in every input are dropped, with a note), `tool_index`
-remapped to one tool list (ToolHit's 7 first, as the two builders write it), the inputs' episodes
-one after another. Video is decoded and encoded again.
+A thin wrapper around LeRobot's own merge (`lerobot.datasets.dataset_tools.merge_datasets`, what
+`lerobot-edit-dataset --operation.type merge` runs; it works on our datasets since their keypoint
+features are flat vectors). LeRobot's merge needs identical features, so first, with LeRobot's own
+`modify_features`, each input loses the features that are not in every input (e.g. the simulator's
+`hit_index`, `target_pos`; noted) and gets `tool_index` remapped to one tool list (ToolHit's 7
+first, as the two builders write it) where its own list differs; then the merge, and our meta file
+`meta/forge_merge.json` (sources, tools, dropped features). Videos are copied, not re-encoded.
 
-The output is written to `ROOT.tmp/` and renamed to `ROOT` when finalized; a killed merge leaves no
-`ROOT` and is redone from the start by the same command (a merge is a copy: nothing else is lost).
+Everything is written under `ROOT.tmp/` and the merged dataset is renamed to `ROOT` when finalized;
+a killed merge leaves no `ROOT` and is redone from the start by the same command.
 """
 
 from __future__ import annotations
@@ -23,12 +24,10 @@ import sys
 from pathlib import Path
 
 import numpy as np
-from tqdm import tqdm
 
 from gym_toolhit import TOOLS
 
 from .build_sim import BuildError
-from .real_io import episode_items, image_to_uint8
 
 # LeRobot's own per-frame columns, written by its writer itself
 _AUTO = {"timestamp", "frame_index", "episode_index", "index", "task_index"}
@@ -41,11 +40,15 @@ def _tools_of(root: Path) -> list[str]:
 
 
 def merge(inputs: list[Path], root: Path, repo_id: str) -> dict:
+    from lerobot.datasets.dataset_tools import merge_datasets, modify_features
     from lerobot.datasets.lerobot_dataset import LeRobotDataset, LeRobotDatasetMetadata
 
     root, tmp = Path(root), Path(root).with_name(Path(root).name + ".tmp")
     if root.exists():
         raise BuildError(f"--root {root} exists; choose a new --root or delete it")
+    resolved = [Path(p).resolve() for p in inputs]
+    if len(set(resolved)) < len(resolved):
+        raise BuildError("--inputs names the same dataset twice; each episode would be merged twice")
     metas = []
     for p in inputs:
         if not (Path(p) / "meta" / "info.json").exists():
@@ -55,6 +58,9 @@ def merge(inputs: list[Path], root: Path, repo_id: str) -> dict:
     for p, m in zip(inputs[1:], metas[1:], strict=True):
         if m.fps != first.fps:
             raise BuildError(f"--inputs {p} records at {m.fps} fps, {inputs[0]} at {first.fps}; one dataset has one fps")
+        if m.robot_type != first.robot_type:
+            raise BuildError(f"--inputs {p} is robot_type {m.robot_type!r}, {inputs[0]} {first.robot_type!r}; convert "
+                             f"with the same --robot-type")
     common = [k for k in first.features if k not in _AUTO and all(k in m.features for m in metas)]
     for k in common:
         shapes = {tuple(m.features[k]["shape"]) for m in metas}
@@ -66,37 +72,31 @@ def merge(inputs: list[Path], root: Path, repo_id: str) -> dict:
     tools = list(TOOLS)
     for p in inputs:
         tools += [t for t in _tools_of(Path(p)) if t not in tools]
-    features = {k: {kk: v for kk, v in first.features[k].items() if kk != "info"} for k in common}
     if tmp.exists():
         shutil.rmtree(tmp)  # a killed merge: redo it
-    out = LeRobotDataset.create(repo_id=repo_id, fps=first.fps, features=features, root=tmp,
-                                robot_type=first.robot_type, use_videos=True)
-    sources = []
-    try:
-        for p, m in zip(inputs, metas, strict=True):
-            ds = LeRobotDataset(m.repo_id, root=p)
-            remap = np.array([tools.index(t) for t in _tools_of(Path(p))])
-            start = out.meta.total_episodes
-            for ep in tqdm(range(m.total_episodes), desc=f"merge {Path(p).name}", unit="ep"):
-                for item in episode_items(ds, ep):
-                    frame = {"task": item["task"]}
-                    for k in common:
-                        dtype = features[k]["dtype"]
-                        if dtype in ("video", "image"):
-                            v = image_to_uint8(item[k])
-                        else:  # the reader hands (1,) features back as scalars
-                            v = np.asarray(item[k].numpy(), dtype=dtype).reshape(features[k]["shape"])
-                            if k == "tool_index":
-                                v = remap[v]
-                        frame[k] = v
-                    out.add_frame(frame)
-                out.save_episode()
-            sources.append({"root": str(Path(p).resolve()), "episodes": [start, out.meta.total_episodes]})
-    finally:
-        out.finalize()
+    tmp.mkdir(parents=True)
+    parts, sources, start = [], [], 0
+    for n, (p, m) in enumerate(zip(inputs, metas, strict=True)):
+        ds = LeRobotDataset(m.repo_id, root=p)
+        remove = [k for k in m.features if k not in _AUTO and k not in common]
+        remap = np.array([tools.index(t) for t in _tools_of(Path(p))])
+        add = {}
+        if "tool_index" in common and not np.array_equal(remap, np.arange(len(remap))):
+            values = remap[np.asarray(ds.hf_dataset["tool_index"]).reshape(-1)].reshape(-1, 1).astype(np.int64)
+            add = {"tool_index": (values, {k: v for k, v in m.features["tool_index"].items() if k != "info"})}
+            remove.append("tool_index")
+        if remove or add:  # LeRobot's own feature editing, into a scratch copy
+            ds = modify_features(ds, add_features=add or None, remove_features=remove or None,
+                                 output_dir=tmp / f"input_{n}", repo_id=f"{m.repo_id}_{n}")
+        parts.append(ds)
+        sources.append({"root": str(Path(p).resolve()), "episodes": [start, start + m.total_episodes]})
+        start += m.total_episodes
+    out = tmp / "merged"
+    merge_datasets(parts, output_repo_id=repo_id, output_dir=out)
     summary = {"sources": sources, "tools": tools, "dropped_features": dropped}
-    (tmp / "meta" / "forge_merge.json").write_text(json.dumps(summary, indent=1))
-    os.replace(tmp, root)
+    (out / "meta" / "forge_merge.json").write_text(json.dumps(summary, indent=1))
+    os.replace(out, root)
+    shutil.rmtree(tmp)
     return summary
 
 

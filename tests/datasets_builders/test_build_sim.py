@@ -22,28 +22,37 @@ BIN = Path(sys.executable).parent
 
 @pytest.fixture(scope="module")
 def built(tmp_path_factory):
+    """A seen tool (tobject) and an unseen one (book), 2 demos each: the full dataset and its splits."""
     root = tmp_path_factory.mktemp("build") / "toolhit"
-    main(["--tools", "book", "--settings", "1", "--episodes", "2", "--root", str(root), "--repo-id", REPO,
+    main(["--tools", "tobject,book", "--settings", "1", "--episodes", "2", "--root", str(root), "--repo-id", REPO,
           "--image-size", "64"])
     return root
 
 
-def load(root):
+def load(root, repo_id=REPO):
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-    return LeRobotDataset(REPO, root=root)
+    return LeRobotDataset(repo_id, root=root)
+
+
+def column(ds, key):
+    return np.stack([np.asarray(x) for x in ds.hf_dataset[key]])
 
 
 def test_dataset_opens_with_declared_shapes(built):
     ds = load(built)
-    assert ds.num_episodes == 2 and ds.fps == 20
-    frame = ds[0]
+    assert ds.num_episodes == 4 and ds.fps == 20
+    frame = ds[len(ds) - 1]
     assert frame["observation.images.agentview"].shape == (3, 64, 64)
     assert frame["observation.state"].shape == (23,)
-    assert frame["observation.keypoints"].shape == (7, 2)
+    # flat, named vectors as LeRobot's own datasets store state (its edit tools and viewer need them)
+    assert frame["observation.keypoints"].shape == (14,)
+    assert ds.meta.features["observation.keypoints"]["names"][:4] == ["hit_x", "hit_y", "target_x", "target_y"]
     assert frame["observation.keypoints_visible"].shape == (7,)
-    assert frame["observation.keypoints_future"].shape == (HORIZON, 7, 2)
+    assert frame["observation.keypoints_future"].shape == (HORIZON * 14,)
     assert frame["keypoints_future_is_pad"].shape == (HORIZON,)
+    assert frame["observation.environment_state"].shape == (4,)
+    assert ds.meta.features["observation.environment_state"]["names"] == ["hit_x", "hit_y", "target_x", "target_y"]
     assert frame["action"].shape == (7,) and frame["task"].startswith("Strike the red target cube")
     assert int(frame["tool_index"]) == TOOLS.index("book") and int(frame["setting"]) == 1
     assert (frame["action"].abs() <= 1).all() and frame["action"][6] == 1.0  # gripper stays closed
@@ -52,26 +61,32 @@ def test_dataset_opens_with_declared_shapes(built):
 def test_keypoints_match_the_env_and_futures_are_the_next_frames(built):
     ds = load(built)
     episodes = [json.loads(line) for line in (built / "meta" / "toolhit_episodes.jsonl").read_text().splitlines()]
-    ep = episodes[1]
-    lo, hi = ds.meta.episodes["dataset_from_index"][1], ds.meta.episodes["dataset_to_index"][1]
+    ep = episodes[3]
+    assert ep["tool"] == "book"
+    lo, hi = ds.meta.episodes["dataset_from_index"][3], ds.meta.episodes["dataset_to_index"][3]
     frames = [ds[i] for i in range(lo, hi)]
     actions = np.stack([f["action"].numpy() for f in frames])
     # replaying the episode's actions from its seed reproduces it, keypoints and state frame by frame
     env = ToolHitEnv("book", 1, observation_height=64, observation_width=64)
     obs, _ = env.reset(seed=ep["seed"])
     for t, f in enumerate(frames):
-        np.testing.assert_allclose(f["observation.keypoints"].numpy(), obs["keypoints"], atol=1e-5)
+        np.testing.assert_allclose(f["observation.keypoints"].numpy(), obs["keypoints"].ravel(), atol=1e-5)
         np.testing.assert_allclose(f["observation.state"].numpy(), obs["agent_pos"], atol=1e-5)
         obs, _, terminated, _, info = env.step(actions[t])
     assert terminated and info["is_success"] and len(frames) == ep["length"]
     np.testing.assert_allclose(frames[0]["target_pos"].numpy(), ep["target_pos"], atol=1e-6)
+    np.testing.assert_allclose(frames[0]["hit_point"].numpy(), ep["hit_point_local"], atol=1e-6)
     # keypoints_future[t] == keypoints[t+1 .. t+8], padded with the last frame at the end
-    kp = np.stack([f["observation.keypoints"].numpy() for f in frames])
+    kp = np.stack([f["observation.keypoints"].numpy().reshape(7, 2) for f in frames])
     for t in (0, len(frames) - 3, len(frames) - 1):
-        fut, pad = frames[t]["observation.keypoints_future"].numpy(), frames[t]["keypoints_future_is_pad"].numpy()
+        fut = frames[t]["observation.keypoints_future"].numpy().reshape(HORIZON, 7, 2)
+        pad = frames[t]["keypoints_future_is_pad"].numpy()
         for h in range(HORIZON):
             np.testing.assert_array_equal(fut[h], kp[min(t + 1 + h, len(frames) - 1)])
             assert pad[h] == (t + 1 + h >= len(frames))
+    # environment_state: the first frame's hitting and target points, on every frame of the episode
+    env_state = np.stack([f["observation.environment_state"].numpy() for f in frames])
+    np.testing.assert_allclose(env_state, np.tile(kp[0, :2].ravel(), (len(frames), 1)), atol=1e-5)
 
 
 def test_future_keypoints_helper():
@@ -85,15 +100,64 @@ def test_future_keypoints_helper():
 
 def test_splits_and_metadata(built):
     splits = json.loads((built / "meta" / "toolhit_splits.json").read_text())
-    assert splits["episode_ranges_per_tool"] == {"book": [0, 2]}
-    assert splits["stage1_keypoints_all_tools"] == [0, 1] and splits["stage2_actions_seen_tools"] == []
+    assert splits["episode_ranges_per_tool"] == {"tobject": [0, 2], "book": [2, 4]}
+    assert splits["stage1_keypoints_all_tools"] == [0, 1, 2, 3] and splits["stage2_actions_seen_tools"] == [0, 1]
+    assert splits["split_datasets"]["seen"]["repo_id"] == f"{REPO}_seen"
     manifest = json.loads((built.with_name("toolhit.build") / "manifest.json").read_text())
-    assert manifest["complete"] and manifest["episodes"] == 2
+    assert manifest["complete"] and manifest["episodes"] == 2 and manifest["mppi_threads_used"] == [2]
+
+
+def test_split_datasets_carry_only_their_tools_and_their_own_stats(built):
+    """Stage 2 and the baselines train on toolhit_seen: its frames are the seen tools' and its
+    meta/stats.json is computed from them alone, so no run normalises with unseen-tool data."""
+    full = load(built)
+    seen, unseen = load(split_root_of(built, "seen"), f"{REPO}_seen"), load(split_root_of(built, "unseen"), f"{REPO}_unseen")
+    assert (seen.num_episodes, unseen.num_episodes) == (2, 2)
+    tool = column(full, "tool_index").ravel()
+    assert set(column(seen, "tool_index").ravel()) == {TOOLS.index("tobject")}
+    assert set(column(unseen, "tool_index").ravel()) == {TOOLS.index("book")}
+    sel = tool == TOOLS.index("tobject")
+    for key in ("observation.state", "action", "observation.environment_state"):
+        np.testing.assert_array_equal(column(seen, key), column(full, key)[sel])
+        np.testing.assert_allclose(seen.meta.stats[key]["mean"], column(full, key)[sel].mean(axis=0), rtol=1e-4, atol=1e-4)
+        assert not np.allclose(seen.meta.stats[key]["mean"], full.meta.stats[key]["mean"], rtol=1e-3)
+    assert len(seen) == int(sel.sum()) and seen[0]["observation.images.agentview"].shape == (3, 64, 64)
+    ep = [json.loads(x) for x in (split_root_of(built, "seen") / "meta" / "toolhit_episodes.jsonl").read_text().splitlines()]
+    assert [e["tool"] for e in ep] == ["tobject", "tobject"] and [e["episode_index"] for e in ep] == [0, 1]
+
+
+def split_root_of(root, name):
+    return build_sim.split_root(root, name)
+
+
+def test_lerobot_edit_dataset_split_merge_delete_work(built, tmp_path):
+    """LeRobot's own dataset tools on a forge-build-sim dataset (they crashed on the old (7, 2) and
+    (8, 7, 2) features, huggingface/lerobot#2445)."""
+    env = {**os.environ, "HF_HUB_OFFLINE": "1"}
+
+    def edit(*args):
+        proc = subprocess.run([str(BIN / "lerobot-edit-dataset"), *args], cwd=tmp_path, env=env, capture_output=True,
+                              text=True, timeout=600)
+        assert proc.returncode == 0, proc.stderr[-3000:]
+
+    edit("--repo_id", REPO, "--root", str(built), "--new_root", str(tmp_path / "split"), "--operation.type", "split",
+         "--operation.splits", '{"a": [0, 2], "b": [1, 3]}')
+    a, b = load(tmp_path / "split" / "a", f"{REPO}_a"), load(tmp_path / "split" / "b", f"{REPO}_b")
+    assert (a.num_episodes, b.num_episodes) == (2, 2) and a[0]["observation.keypoints"].shape == (14,)
+    edit("--new_repo_id", "local/merged", "--new_root", str(tmp_path / "merged"), "--operation.type", "merge",
+         "--operation.repo_ids", f"['{REPO}_a', '{REPO}_b']",
+         "--operation.roots", f"['{tmp_path / 'split' / 'a'}', '{tmp_path / 'split' / 'b'}']")
+    merged = load(tmp_path / "merged", "local/merged")
+    assert merged.num_episodes == 4 and len(merged) == len(load(built))
+    edit("--repo_id", REPO, "--root", str(built), "--new_repo_id", "local/fewer", "--new_root", str(tmp_path / "fewer"),
+         "--operation.type", "delete_episodes", "--operation.episode_indices", "[0]")
+    fewer = load(tmp_path / "fewer", "local/fewer")
+    assert fewer.num_episodes == 3 and fewer[len(fewer) - 1]["observation.keypoints_future"].shape == (HORIZON * 14,)
 
 
 def test_rerun_of_a_complete_build_is_a_no_op(built, capsys):
     mtime = (built / "meta" / "info.json").stat().st_mtime
-    main(["--tools", "book", "--settings", "1", "--episodes", "2", "--root", str(built), "--repo-id", REPO,
+    main(["--tools", "tobject,book", "--settings", "1", "--episodes", "2", "--root", str(built), "--repo-id", REPO,
           "--image-size", "64"])
     assert "already complete" in capsys.readouterr().out
     assert (built / "meta" / "info.json").stat().st_mtime == mtime
@@ -101,12 +165,13 @@ def test_rerun_of_a_complete_build_is_a_no_op(built, capsys):
 
 def test_lerobot_baseline_trains_on_it(built, tmp_path):
     env = {**os.environ, "HF_HUB_OFFLINE": "1"}
-    proc = subprocess.run(
-        [str(BIN / "lerobot-train"), f"--dataset.repo_id={REPO}", f"--dataset.root={built}", "--policy.type=act",
+    proc = subprocess.run(  # on the seen-tool split, as the baselines train
+        [str(BIN / "lerobot-train"), f"--dataset.repo_id={REPO}_seen", f"--dataset.root={split_root_of(built, 'seen')}",
+         "--policy.type=act",
          "--policy.pretrained_backbone_weights=null", "--policy.chunk_size=8", "--policy.n_action_steps=8",
          "--policy.dim_model=64", "--policy.dim_feedforward=128", "--policy.n_encoder_layers=1",
          "--policy.n_decoder_layers=1", "--policy.device=cpu", "--policy.push_to_hub=false", "--batch_size=4",
-         "--steps=2", "--save_freq=2", "--num_workers=0", "--dataset.episodes=[0,1]",
+         "--steps=2", "--save_freq=2", "--num_workers=0",
          f"--output_dir={tmp_path / 'train'}", "--wandb.enable=false"],
         cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr[-4000:]
@@ -189,9 +254,10 @@ def test_push_to_hub_uploads_with_a_dataset_card(built, monkeypatch):
     cards = []
     monkeypatch.setattr("lerobot.datasets.lerobot_dataset.HfApi", FakeApi)
     monkeypatch.setattr("huggingface_hub.DatasetCard.push_to_hub", lambda self, **k: cards.append((str(self), k)))
-    SimBuilder(["book"], [1], 2, built, REPO, 64).push_to_hub(private=True)
+    SimBuilder(["tobject", "book"], [1], 2, built, REPO, 64).push_to_hub(private=True)
     names = [c[0] for c in calls]
-    assert names[:2] == ["create_repo", "upload_folder"]
+    assert names[:2] == ["create_repo", "upload_folder"] and names.count("create_repo") == 3  # full, seen, unseen
+    assert [c[2]["repo_id"] for c in calls if c[0] == "create_repo"] == [REPO, f"{REPO}_seen", f"{REPO}_unseen"]
     assert calls[0][2]["repo_id"] == REPO and calls[0][2]["private"] is True
     assert Path(calls[1][2]["folder_path"]) == built and calls[1][2]["repo_type"] == "dataset"
     text, kwargs = cards[0]
@@ -211,7 +277,9 @@ def test_reward_table_is_the_papers():
     assert MPPIConfig().samples >= 8
 
 
-def test_group_seeds_are_distinct():
+def test_group_seeds_are_distinct_and_disjoint_from_evaluation_seeds():
     seeds = {group_seed(t, s, a) for t in TOOLS for s in (1, 2, 3) for a in range(200)}
     assert len(seeds) == 7 * 3 * 200
+    # lerobot-eval seeds episodes from --seed (default 1000) upwards; benchmarks/chance_rates.py from 10^9
+    assert min(seeds) >= 100_000 and max(seeds) < 1_000_000_000
     assert build_sim.SEEN_TOOLS == ("hammer", "tobject", "pickaxe", "mustard")

@@ -45,7 +45,10 @@ def convert(fmt, inp, ann, root, *extra):
 
 
 def columns(ds, key):
-    return np.stack([np.asarray(x) for x in ds.hf_dataset[key]])
+    """A feature's column; keypoint features (stored flat, named) as (N, 7, 2) and (N, 8, 7, 2)."""
+    x = np.stack([np.asarray(x) for x in ds.hf_dataset[key]])
+    shape = {"observation.keypoints": (7, 2), "observation.keypoints_future": (HORIZON, 7, 2)}.get(key)
+    return x.reshape(-1, *shape) if shape else x
 
 
 @pytest.fixture(scope="module")
@@ -73,9 +76,10 @@ def test_each_input_shape_converts_and_tracks_the_true_motion(shape, episodes, t
     assert ds.num_episodes == 2 and len(ds) == sum(len(e.actions) for e in episodes)
     f = ds.meta.features
     assert f["observation.images.agentview"]["shape"] == (SIZE, SIZE, 3)
-    assert f["observation.keypoints"]["shape"] == (7, 2)
-    assert f["observation.keypoints_future"]["shape"] == (HORIZON, 7, 2)
+    assert f["observation.keypoints"]["shape"] == (14,) and f["observation.keypoints"]["names"][:2] == ["hit_x", "hit_y"]
+    assert f["observation.keypoints_future"]["shape"] == (HORIZON * 14,)
     assert f["observation.state"]["shape"] == (23,) and f["action"]["shape"] == (7,)
+    assert f["observation.environment_state"]["shape"] == (4,)
     item = ds[0]
     assert item["observation.images.agentview"].shape == (3, SIZE, SIZE)
     # folder episodes are sorted by name (book before hammer); the others keep the recording order
@@ -88,8 +92,9 @@ def test_each_input_shape_converts_and_tracks_the_true_motion(shape, episodes, t
         np.testing.assert_allclose(columns(ds, "action")[sel], e.actions, atol=1e-6)
         np.testing.assert_allclose(columns(ds, "observation.state")[sel], e.agent_pos, atol=1e-6)
         k = kps[sel]
-        # the annotated first frame is where the person clicked
+        # the annotated first frame is where the person clicked; environment_state holds it all episode
         np.testing.assert_allclose(k[0, :2], np.round(e.keypoints[0, :2]), atol=1e-4)
+        np.testing.assert_allclose(columns(ds, "observation.environment_state")[sel], np.tile(k[0, :2].ravel(), (len(k), 1)))
         for t in range(len(k)):
             idx = np.minimum(np.arange(t + 1, t + 1 + HORIZON), len(k) - 1)
             np.testing.assert_array_equal(future[sel][t], k[idx])
@@ -309,8 +314,8 @@ def test_forge_stage1_trains_on_the_converted_dataset(converted, tmp_path):
 
 @pytest.mark.slow
 def test_one_forge_policy_trains_on_sim_and_real_merged(tiny_toolhit, episodes, tmp_path):
-    """A forge-build-sim dataset and a converted one merge with forge-merge (LeRobot's own merge fails
-    on (7, 2) features: huggingface/lerobot#2445), and forge trains on the merge with lerobot-train."""
+    """A forge-build-sim dataset and a converted one merge with forge-merge (LeRobot's own merge after
+    LeRobot's own feature editing), and forge trains on the merge with lerobot-train."""
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     env = {**os.environ, "HF_HUB_OFFLINE": "1"}
@@ -325,7 +330,8 @@ def test_one_forge_policy_trains_on_sim_and_real_merged(tiny_toolhit, episodes, 
     real = convert("hdf5", inp, ann, tmp_path / "real", "--image-size", "32")  # the sim build's 32 px
     out = run("forge-merge", "--inputs", f"{tiny_toolhit},{tmp_path / 'real'}", "--root", str(tmp_path / "both"),
               "--repo-id", "local/both")
-    assert "dropped (not in every input): hit_index, target_pos" in out
+    assert "dropped (not in every input): hit_index, hit_point, strike_pitch, target_pos" in out
+    assert json.loads((tmp_path / "both" / "meta" / "forge_merge.json").read_text())["tools"][:7] == list(TOOLS)
     sim = LeRobotDataset("local/toolhit_tiny", root=tiny_toolhit)
     both = LeRobotDataset("local/both", root=tmp_path / "both")
     assert both.num_episodes == sim.num_episodes + real.num_episodes and len(both) == len(sim) + len(real)
