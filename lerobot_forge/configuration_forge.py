@@ -15,6 +15,7 @@ from lerobot.optim.optimizers import AdamWConfig
 from lerobot.optim.schedulers import CosineDecayWithWarmupSchedulerConfig
 
 OBS_KEYPOINTS = "observation.keypoints"
+OBS_ENV_STATE = "observation.environment_state"  # [hit_x, hit_y, target_x, target_y], first frame, pixels
 OBS_KEYPOINTS_FUTURE = "observation.keypoints_future"
 KEYPOINTS_FUTURE_IS_PAD = "keypoints_future_is_pad"
 STAGES = ("keypoints", "actions")
@@ -26,8 +27,8 @@ VARIANTS = ("forge", "fm", "gt_keypoints")
 class ForgeConfig(PreTrainedConfig):
     """FORGE: System 2 (`KeypointFlow`, keypoint motion predictor) and System 1 (`ActionFlow`, grounded
     execution policy), both conditional flow matching. Variants of the same policy:
-    `forge` (two systems), `fm` (end-to-end flow matching on image, state and current keypoints, the
-    paper's FM baseline) and `gt_keypoints` (System 1 conditioned on ground-truth future keypoints, Tab. 3)."""
+    `forge` (two systems), `fm` (end-to-end flow matching on image, state and the initial hitting and
+    target points, `observation.environment_state`: the paper's FM baseline) and `gt_keypoints` (System 1 conditioned on ground-truth future keypoints, Tab. 3)."""
 
     stage: str = "keypoints"  # "keypoints": train System 2; "actions": train System 1 with System 2 frozen
     variant: str = "forge"  # "forge" | "fm" | "gt_keypoints"
@@ -65,7 +66,8 @@ class ForgeConfig(PreTrainedConfig):
     optimizer_weight_decay: float = 1e-6
     optimizer_grad_clip_norm: float = 10.0
     scheduler_warmup_steps: int = 500  # linear warm-up, steps
-    scheduler_decay_steps: int = 120_000  # cosine decay length (paper: 240k stage 1, 120k stage 2)
+    scheduler_decay_steps: int = 120_000  # cosine decay length: set it to the stage's --steps (the presets do:
+    # paper 240k stage 1, 120k stage 2); a run shorter than it is rescaled by LeRobot
     scheduler_decay_lr: float = 1e-5
 
     def __post_init__(self):
@@ -113,19 +115,31 @@ class ForgeConfig(PreTrainedConfig):
                 f"the dataset has no {OBS_KEYPOINTS}: build it with forge-build-sim or forge-convert-real "
                 "(which add the keypoint features), or train --policy.variant=fm"
             )
-        if kp is not None and tuple(kp.shape) != (self.num_keypoints, 2):
+        # keypoints are stored flat with names, (2K,) (LeRobot's convention); (K, 2) is accepted too
+        k = self.num_keypoints
+        if kp is not None and tuple(kp.shape) not in ((2 * k,), (k, 2)):
+            n = kp.shape[0] // 2 if len(kp.shape) == 1 else kp.shape[0]
             raise ValueError(
-                f"{OBS_KEYPOINTS} has shape {tuple(kp.shape)} but --policy.num_keypoints={self.num_keypoints}: "
-                f"set --policy.num_keypoints={kp.shape[0]}"
+                f"{OBS_KEYPOINTS} has shape {tuple(kp.shape)} but --policy.num_keypoints={k}: set --policy.num_keypoints={n}"
             )
+        if self.variant == "fm":
+            env = self.input_features.get(OBS_ENV_STATE)
+            if env is None or tuple(env.shape) != (4,):
+                raise ValueError(
+                    f"--policy.variant=fm conditions on {OBS_ENV_STATE} (the initial hitting and target points, 4 "
+                    f"pixels), which the dataset {'lacks' if env is None else f'has with shape {tuple(env.shape)}'}: "
+                    "rebuild it with this forge-build-sim"
+                )
         future = self.input_features.get(OBS_KEYPOINTS_FUTURE)
         needs_future = self.stage == "keypoints" or self.variant == "gt_keypoints"
         if needs_future and future is None:
             raise ValueError(f"--policy.stage={self.stage} --policy.variant={self.variant} trains on "
                              f"{OBS_KEYPOINTS_FUTURE}, which the dataset lacks: build it with forge-build-sim")
-        if future is not None and tuple(future.shape)[:1] != (self.horizon,):
-            raise ValueError(f"{OBS_KEYPOINTS_FUTURE} has {future.shape[0]} steps but --policy.horizon={self.horizon}: "
-                             f"set --policy.horizon={future.shape[0]}")
+        if future is not None:
+            steps = future.shape[0] // (2 * k) if len(future.shape) == 1 else future.shape[0]
+            if steps != self.horizon or tuple(future.shape) not in ((self.horizon * k * 2,), (self.horizon, k, 2)):
+                raise ValueError(f"{OBS_KEYPOINTS_FUTURE} has shape {tuple(future.shape)}, {steps} steps of "
+                                 f"{k} keypoints, but --policy.horizon={self.horizon}: set --policy.horizon={steps}")
         if self.stage == "actions" and self.action_feature is None:
             raise ValueError("--policy.stage=actions needs an 'action' feature in the dataset")
 

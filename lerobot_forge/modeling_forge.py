@@ -17,7 +17,8 @@ from lerobot.policies.pretrained import PreTrainedPolicy
 from lerobot.utils.constants import ACTION, OBS_STATE
 from torch import Tensor, nn
 
-from .configuration_forge import KEYPOINTS_FUTURE_IS_PAD, OBS_KEYPOINTS, OBS_KEYPOINTS_FUTURE, ForgeConfig
+from .configuration_forge import (KEYPOINTS_FUTURE_IS_PAD, OBS_ENV_STATE, OBS_KEYPOINTS, OBS_KEYPOINTS_FUTURE,
+                                  ForgeConfig)
 from .flow_matching import VelocityMLP, flow_matching_loss, integrate
 
 
@@ -85,8 +86,9 @@ class KeypointFlow(nn.Module):
 class ActionFlow(nn.Module):
     """System 1, the grounded execution policy pi_sys1(A_{t:t+H} | o_t, q_t, X~_{t:t+H}) (Eq. 5).
 
-    variant "fm" replaces the keypoint plan by the current hitting and target points (the FM baseline
-    gets the same inputs as FORGE: image, state and the initial hitting and target points)."""
+    variant "fm" replaces the keypoint plan by the initial hitting and target points
+    (`observation.environment_state`): the FM baseline gets the same inputs as FORGE, image, state and
+    the initial hitting and target points (Sec. 4.1)."""
 
     def __init__(self, cfg: ForgeConfig):
         super().__init__()
@@ -172,6 +174,26 @@ class ForgePolicy(PreTrainedPolicy):
         self._action_queue: deque[Tensor] = deque(maxlen=self.config.n_action_steps)
 
     # ------------------------------------------------------------------ inputs
+    def _unflatten(self, batch: dict) -> dict:
+        """Datasets store keypoints flat, (..., 2K) and (..., H * K * 2) (LeRobot's convention for named
+        state vectors); the networks take (..., K, 2) and (..., H, K, 2). Either layout is accepted."""
+        c, out = self.config, dict(batch)
+        k = c.num_keypoints
+        kp = out.get(OBS_KEYPOINTS)
+        if kp is not None and not (kp.dim() >= 2 and tuple(kp.shape[-2:]) == (k, 2)):
+            out[OBS_KEYPOINTS] = kp.reshape(*kp.shape[:-1], k, 2)
+        fut = out.get(OBS_KEYPOINTS_FUTURE)
+        if fut is not None and not (fut.dim() >= 3 and tuple(fut.shape[-3:]) == (c.horizon, k, 2)):
+            out[OBS_KEYPOINTS_FUTURE] = fut.reshape(*fut.shape[:-1], c.horizon, k, 2)
+        return out
+
+    def _initial_points(self, batch: dict) -> Tensor:
+        """(B, 2, 2) normalised: the first frame's hitting and target points (variant fm)."""
+        env = batch[OBS_ENV_STATE]
+        if env.dim() == 3:  # a training window: constant in an episode, take the current step
+            env = env[:, -1]
+        return self._norm_kp(env.reshape(env.shape[0], 2, 2))
+
     def _norm_kp(self, px: Tensor) -> Tensor:
         return px / self.px_scale - 1.0
 
@@ -209,7 +231,7 @@ class ForgePolicy(PreTrainedPolicy):
         """The keypoint condition of System 1, normalised: (B, H, K, 2) or (B, 2, 2) for variant fm."""
         c = self.config
         if c.variant == "fm":
-            return kp_hist[:, -1, :2]
+            return self._initial_points(batch)
         if c.variant == "gt_keypoints":
             if OBS_KEYPOINTS_FUTURE not in batch:
                 raise KeyError(f"--policy.variant=gt_keypoints needs {OBS_KEYPOINTS_FUTURE} in every batch (an oracle)")
@@ -223,10 +245,16 @@ class ForgePolicy(PreTrainedPolicy):
         return self._norm_kp(plan_px)
 
     # ------------------------------------------------------------------ training
+    def _kp_hist(self, batch: dict) -> Tensor | None:
+        if OBS_KEYPOINTS not in batch:
+            return None  # variant fm on a dataset without keypoints
+        return self._norm_kp(self._history(batch, OBS_KEYPOINTS, 3))
+
     def forward(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict]:
         c = self.config
+        batch = self._unflatten(batch)
         image = self._current(batch, c.image_key)
-        kp_hist = self._norm_kp(self._history(batch, OBS_KEYPOINTS, 3))
+        kp_hist = self._kp_hist(batch)
         if c.stage == "keypoints":
             future = self._norm_kp(self._current(batch, OBS_KEYPOINTS_FUTURE))
             mask = None
@@ -249,8 +277,9 @@ class ForgePolicy(PreTrainedPolicy):
         """System 2's keypoint plan (B, H, K, 2) pixels for the current observation."""
         if self.keypoint_flow is None:
             raise RuntimeError(f"--policy.variant={self.config.variant} has no System 2")
+        batch = self._unflatten(batch)
         image = self._current(batch, self.config.image_key)
-        kp_hist = self._norm_kp(self._history(batch, OBS_KEYPOINTS, 3))
+        kp_hist = self._kp_hist(batch)
         self.last_keypoint_plan = self._denorm_kp(self.keypoint_flow.sample(image, kp_hist))
         return self.last_keypoint_plan
 
@@ -260,8 +289,9 @@ class ForgePolicy(PreTrainedPolicy):
         if self.action_flow is None:
             raise RuntimeError("this is a stage-1 (keypoints) forge model: it predicts keypoint plans "
                                "(predict_keypoints), not actions; train stage 2 with --policy.stage=actions")
+        batch = self._unflatten(batch)
         image = self._current(batch, c.image_key)
-        kp_hist = self._norm_kp(self._history(batch, OBS_KEYPOINTS, 3))
+        kp_hist = self._kp_hist(batch)
         plan = self._plan(batch, image, kp_hist, training=False)
         state = self._history(batch, OBS_STATE, 2) if c.state_dim else None
         return self.action_flow.sample(self.action_flow.condition(image, state, plan))
@@ -272,7 +302,9 @@ class ForgePolicy(PreTrainedPolicy):
             chunk = self.predict_action_chunk(batch)[:, : self.config.n_action_steps]
             self._action_queue.extend(chunk.transpose(0, 1))
         else:  # keep the observation history current between chunks
-            self._history(batch, OBS_KEYPOINTS, 3)
+            batch = self._unflatten(batch)
+            if OBS_KEYPOINTS in batch:
+                self._history(batch, OBS_KEYPOINTS, 3)
             if self.config.state_dim:
                 self._history(batch, OBS_STATE, 2)
         return self._action_queue.popleft()

@@ -2,6 +2,7 @@
 
 paper: Appx. A.3 (history 8, chunk 8, batch 64; 240k steps stage 1, 120k stage 2) with a ResNet18
 encoder; cpu: what trains in minutes on a 2-core machine (history 1, the small conv encoder).
+Each stage's cosine schedule decays over that stage's own steps (`--policy.scheduler_decay_steps`).
 """
 
 PRESETS: dict[str, dict[str, str]] = {
@@ -24,7 +25,7 @@ def train_flags(preset: str, stage: str) -> list[str]:
     for key, value in PRESETS[preset].items():
         if key.startswith("steps."):
             if key == f"steps.{stage}":
-                out.append(f"--steps={value}")
+                out += [f"--steps={value}", f"--policy.scheduler_decay_steps={value}"]
         else:
             out.append(f"--{key}={value}")
     return out

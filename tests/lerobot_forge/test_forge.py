@@ -25,6 +25,7 @@ def features(k=7, h=8, size=32):
         "observation.state": PolicyFeature(FeatureType.STATE, (23,)),
         "observation.keypoints": PolicyFeature(FeatureType.STATE, (k, 2)),
         "observation.keypoints_future": PolicyFeature(FeatureType.STATE, (h, k, 2)),
+        "observation.environment_state": PolicyFeature(FeatureType.ENV, (4,)),
     }
     return inputs, {"action": PolicyFeature(FeatureType.ACTION, (7,))}
 
@@ -43,6 +44,7 @@ def batch(b=4, n_obs=2, size=32, seed=0):
         "observation.state": torch.randn(b, n_obs, 23, generator=g),
         "observation.keypoints": kp,
         "observation.keypoints_future": kp[:, -1:, None].repeat(1, n_obs, 8, 1, 1) + torch.arange(8.0).view(1, 1, 8, 1, 1),
+        "observation.environment_state": kp[:, :1, :2].flatten(2).repeat(1, n_obs, 1),  # first-frame hit, target
         "keypoints_future_is_pad": torch.zeros(b, 8, dtype=torch.bool),
         "action": torch.randn(b, 8, 7, generator=g),
         "action_is_pad": torch.zeros(b, 8, dtype=torch.bool),
@@ -85,10 +87,64 @@ def test_variants_are_switches_of_the_same_policy(tmp_path):
     fm(data)
     obs = {k: v[:, -1] for k, v in data.items() if k.startswith("observation") and "future" not in k}
     assert fm.predict_action_chunk(obs).shape == (4, 8, 7)
+    # FM conditions on the initial hitting and target points (environment_state), as the paper gives
+    # every baseline, not on the simulator's current points (random output weights: the velocity
+    # network's last layer starts at zero, which would ignore any condition)
+    torch.nn.init.normal_(fm.action_flow.velocity.out[1].weight, std=0.1)
+
+    def chunk(o):
+        fm.reset()
+        torch.manual_seed(5)
+        return fm.predict_action_chunk(o)
+    moved_now = dict(obs, **{"observation.keypoints": obs["observation.keypoints"] + 20.0})
+    assert torch.equal(chunk(obs), chunk(moved_now))
+    moved_initial = dict(obs, **{"observation.environment_state": obs["observation.environment_state"] + 20.0})
+    assert not torch.equal(chunk(obs), chunk(moved_initial))
+    inputs, outputs = features()
+    no_env = {k: v for k, v in inputs.items() if k != "observation.environment_state"}
+    with pytest.raises(ValueError, match="variant=fm conditions on observation.environment_state"):
+        ForgePolicy(ForgeConfig(stage="actions", variant="fm", input_features=no_env, output_features=outputs, **TINY))
     gt = make("actions", variant="gt_keypoints")
     gt(data)
     with pytest.raises(KeyError, match="needs observation.keypoints_future"):
         gt.predict_action_chunk(obs)
+
+
+def test_flat_keypoints_as_stored_equal_the_reshaped_ones(tmp_path):
+    """Datasets store keypoints flat and named ((14,), (112,)); the policy reshapes them: the same
+    loss and the same actions as the (7, 2) layout."""
+    s2 = make("keypoints")
+    s2.save_pretrained(tmp_path / "s2")
+    flat_in, outputs = features()
+    flat_in["observation.keypoints"] = PolicyFeature(FeatureType.STATE, (14,))
+    flat_in["observation.keypoints_future"] = PolicyFeature(FeatureType.STATE, (112,))
+    flat = ForgePolicy(ForgeConfig(stage="actions", input_features=flat_in, output_features=outputs,
+                                   keypoint_model_path=str(tmp_path / "s2"), **TINY))
+    nested = make("actions", keypoint_model_path=str(tmp_path / "s2"))
+    nested.load_state_dict(flat.state_dict())
+    data = batch(seed=2)
+    flat_data = dict(data, **{"observation.keypoints": data["observation.keypoints"].flatten(2),
+                              "observation.keypoints_future": data["observation.keypoints_future"].flatten(2)})
+    torch.manual_seed(1)
+    a, _ = flat(flat_data)
+    torch.manual_seed(1)
+    b, _ = nested(data)
+    assert torch.allclose(a, b)
+    obs = {k: v[:, -1] for k, v in flat_data.items() if k.startswith("observation") and "future" not in k}
+    torch.manual_seed(3)
+    ca = flat.predict_action_chunk(obs)
+    torch.manual_seed(3)
+    cb = nested.predict_action_chunk(dict(obs, **{"observation.keypoints": obs["observation.keypoints"].view(4, 7, 2)}))
+    assert torch.equal(ca, cb)
+
+
+def test_paper_preset_decays_each_stage_over_its_own_steps():
+    from lerobot_forge.presets import train_flags
+
+    assert {"--steps=240000", "--policy.scheduler_decay_steps=240000"} <= set(train_flags("paper", "keypoints"))
+    assert {"--steps=120000", "--policy.scheduler_decay_steps=120000"} <= set(train_flags("paper", "actions"))
+    cfg = ForgeConfig(scheduler_decay_steps=240000)
+    assert cfg.get_scheduler_preset().num_decay_steps == 240000
 
 
 def test_loss_falls_on_a_tiny_dataset(tiny_toolhit):
