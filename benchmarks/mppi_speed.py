@@ -45,7 +45,8 @@ def from_build(work: Path) -> list[dict]:
     for p in sorted(work.glob("*_s*/attempt_*.json")):
         r = json.loads(p.read_text())
         out.append({"tool": r["tool"], "setting": r["setting"], "success": r["success"],
-                    "steps": len(r["actions"]), "seconds": r.get("seconds", float("nan"))})
+                    "steps": len(r["actions"]), "seconds": r.get("seconds", float("nan")),
+                    "tool_dropped": r.get("tool_dropped", False), "wrong_part_contact": r.get("wrong_part_contact", False)})
     return out
 
 
@@ -65,22 +66,31 @@ def main() -> None:
             continue
         kept = sum(x["success"] for x in r)
         per_tool[tool] = {"attempts": len(r), "success_rate": kept / len(r),
-                          "seconds_per_successful_demo": sum(x["seconds"] for x in r) / max(kept, 1)}
+                          "seconds_per_successful_demo": sum(x["seconds"] for x in r) / max(kept, 1),
+                          "failures": {"dropped": sum(x.get("tool_dropped", False) for x in r),
+                                       "wrong_part": sum(x.get("wrong_part_contact", False) for x in r),
+                                       "timeout": sum(not x["success"] and not x.get("tool_dropped", False)
+                                                      and not x.get("wrong_part_contact", False) for x in r)},
+                          "per_setting": {s: f"{sum(x['success'] for x in r if x['setting'] == s)}/"
+                                             f"{sum(1 for x in r if x['setting'] == s)}" for s in SETTINGS}}
     total_s = sum(x["seconds"] for x in rows)
     kept = sum(x["success"] for x in rows)
     res = {
         "mode": f"from-build {args.from_build}" if args.from_build else f"fresh, {args.attempts} per tool x setting",
         "per_tool": per_tool,
-        "attempts": len(rows), "success_rate": kept / len(rows),
+        "attempts": len(rows), "success_rate": kept / len(rows), "planning_minutes": total_s / 60,
         "seconds_per_successful_demo": total_s / max(kept, 1),
         "projected_minutes_for_630": 630 * total_s / max(kept, 1) / 60,
         "mppi": {k: v for k, v in vars(MPPIConfig()).items() if k != "stages"},
         "machine": f"{platform.machine()} {os.cpu_count()} cores",
     }
-    print(f"{'tool':10s} {'attempts':>8s} {'success':>8s} {'s/demo':>8s}")
+    print(f"{'tool':10s} {'attempts':>8s} {'success':>8s} {'s/demo':>8s}  failures (drop/wrong part/timeout), per setting")
     for tool, v in per_tool.items():
-        print(f"{tool:10s} {v['attempts']:8d} {v['success_rate']:8.0%} {v['seconds_per_successful_demo']:8.1f}")
-    print(f"overall: {res['success_rate']:.0%} success, {res['seconds_per_successful_demo']:.1f} s per successful demo, "
+        f = v["failures"]
+        print(f"{tool:10s} {v['attempts']:8d} {v['success_rate']:8.0%} {v['seconds_per_successful_demo']:8.1f}  "
+              f"{f['dropped']}/{f['wrong_part']}/{f['timeout']}, {v['per_setting']}")
+    print(f"overall: {kept}/{len(rows)} = {res['success_rate']:.1%} success, {total_s / 60:.1f} min of planning, "
+          f"{res['seconds_per_successful_demo']:.1f} s per successful demo, "
           f"projected {res['projected_minutes_for_630']:.0f} min for 630")
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(res, indent=2))

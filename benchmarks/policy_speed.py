@@ -40,7 +40,8 @@ from lerobot_forge.presets import policy_kwargs  # noqa: E402
 def configs(features, stage1_dir: Path) -> dict:
     inputs = {k: v for k, v in features.items() if v.type is not FeatureType.ACTION}
     outputs = {k: v for k, v in features.items() if v.type is FeatureType.ACTION}
-    base_inputs = {k: v for k, v in inputs.items() if k in ("observation.state", "observation.images.agentview")}
+    base_inputs = {k: v for k, v in inputs.items()  # the inputs the paper gives every baseline
+                   if k in ("observation.state", "observation.environment_state", "observation.images.agentview")}
     common = dict(output_features=outputs, device="cpu")
     out = {
         "diffusion": DiffusionConfig(input_features=base_inputs, pretrained_backbone_weights=None,

@@ -25,6 +25,7 @@ import numpy as np
 
 from gym_toolhit import TOOLS, ToolHitEnv
 from gym_toolhit.camera import focal_px
+from gym_toolhit.hitpoints import nearest_hit
 from gym_toolhit.scripted import ScriptedStriker
 
 from .real_io import FORMATS
@@ -115,15 +116,20 @@ def tracking_errors(ep: SimEpisode, keypoints: np.ndarray) -> tuple[np.ndarray, 
 
 
 def record_episodes(tools, settings=(1,), episodes: int = 1, image_size: int = 128, seed0: int = 0,
-                    max_steps: int = 120) -> list[SimEpisode]:
-    """Scripted ToolHit episodes with the camera on, `episodes` per tool and setting."""
+                    max_steps: int = 120, hit_near: dict | None = None) -> list[SimEpisode]:
+    """Scripted ToolHit episodes with the camera on, `episodes` per tool and setting. `hit_near`
+    {tool: (x, z)}: strike with the boundary point nearest to that tool-frame point instead of the
+    seed's draw."""
     out = []
     for tool in tools:
         for setting in settings:
             env = ToolHitEnv(tool=tool, setting=setting, observation_height=image_size, observation_width=image_size)
             for k in range(episodes):
                 seed = seed0 + 1000 * setting + k
-                obs, _ = env.reset(seed=seed)
+                options = None
+                if hit_near and tool in hit_near:
+                    options = {"hit_index": nearest_hit(env.spec_tool, *hit_near[tool])}
+                obs, _ = env.reset(seed=seed, options=options)
                 mask = env.tool_mask()
                 d, cam = env.data, env.cam_id
                 camera = {"focal_px": focal_px(env.model, cam, image_size), "pos": d.cam_xpos[cam].copy(),

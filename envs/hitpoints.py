@@ -139,3 +139,13 @@ def hit_point_local(spec: ToolSpec, index: int) -> np.ndarray:
     """The row's point in the tool frame (3,), metres (on the tool's x-z mid-plane)."""
     x, z = boundary_table(spec)[index, :2]
     return np.array([x, 0.0, z])
+
+
+def nearest_hit(spec: ToolSpec, x: float, z: float) -> int:
+    """The row of `boundary_table(spec)` nearest to the tool-frame point (x, z), metres, with the
+    gentlest strike pitch among a corner's rows (for scripted episodes that need a particular part,
+    e.g. a hammer's butt)."""
+    t = boundary_table(spec)
+    dist = np.hypot(t[:, 0] - x, t[:, 1] - z)
+    rows = np.flatnonzero(dist <= dist.min() + 1e-6)
+    return int(rows[np.argmin(np.abs(t[rows, 2]))])

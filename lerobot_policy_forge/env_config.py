@@ -3,14 +3,18 @@
     lerobot-eval --policy.path=... --env.type=toolhit --env.tools='[scoop,shoe,book]' --env.settings='[1,2,3]'
 
 creates one task group per tool and one task per setting (task_id = the setting number), so
-eval_info.json's per_task / per_group / overall are the rows of the paper's Table 1.
+eval_info.json's per_task / per_group / overall are the rows of the paper's Table 1. Keypoints reach
+LeRobot flat, (14,), as the datasets store them (`FlatKeypoints`): every policy's normaliser sees the
+shapes it was trained with.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import partial
 
 import gymnasium as gym
+import numpy as np
 from lerobot.configs.types import FeatureType, PolicyFeature
 from lerobot.envs.configs import EnvConfig
 from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_IMAGES, OBS_STATE
@@ -22,6 +26,25 @@ from gym_toolhit.toolhit import AGENT_POS_DIM, ENV_STATE_DIM, N_KEYPOINTS
 OBS_KEYPOINTS = "observation.keypoints"
 OBS_KEYPOINTS_VISIBLE = "observation.keypoints_visible"
 UNSEEN_TOOLS = ["scoop", "shoe", "book"]  # the paper's held-out tools (Sec. 4.1)
+
+
+class FlatKeypoints(gym.ObservationWrapper):
+    """`keypoints` (7, 2) -> (14,) [hit_x, hit_y, target_x, target_y, tool0_x, ...], the datasets' layout."""
+
+    def __init__(self, env: gym.Env):
+        super().__init__(env)
+        spaces = dict(env.observation_space.spaces)
+        spaces["keypoints"] = gym.spaces.Box(-np.inf, np.inf, shape=(2 * N_KEYPOINTS,), dtype=np.float32)
+        self.observation_space = gym.spaces.Dict(spaces)
+
+    def observation(self, observation: dict) -> dict:
+        return {**observation, "keypoints": observation["keypoints"].reshape(-1)}
+
+
+def make_toolhit(tool: str, setting: int, disable_env_checker: bool, **kwargs) -> gym.Env:
+    import gym_toolhit  # noqa: F401  (registers the id in spawned workers too)
+
+    return FlatKeypoints(gym.make(ENV_ID, disable_env_checker=disable_env_checker, tool=tool, setting=setting, **kwargs))
 
 
 @EnvConfig.register_subclass("toolhit")
@@ -67,7 +90,7 @@ class ToolHitEnvConfig(EnvConfig):
             ACTION: PolicyFeature(type=FeatureType.ACTION, shape=(7,)),
             "agent_pos": PolicyFeature(type=FeatureType.STATE, shape=(AGENT_POS_DIM,)),
             "environment_state": PolicyFeature(type=FeatureType.ENV, shape=(ENV_STATE_DIM,)),
-            "keypoints": PolicyFeature(type=FeatureType.STATE, shape=(N_KEYPOINTS, 2)),
+            "keypoints": PolicyFeature(type=FeatureType.STATE, shape=(2 * N_KEYPOINTS,)),
             "keypoints_visible": PolicyFeature(type=FeatureType.STATE, shape=(N_KEYPOINTS,)),
         }
         if "pixels" in self.obs_type:
@@ -102,12 +125,8 @@ class ToolHitEnvConfig(EnvConfig):
         for tool in self.tools:
             out[tool] = {}
             for setting in self.settings:
-                fns = [
-                    (lambda t=tool, s=setting: gym.make(
-                        ENV_ID, disable_env_checker=self.disable_env_checker, tool=t, setting=s, **self.gym_kwargs
-                    ))
-                    for _ in range(n_envs)
-                ]
+                fns = [partial(make_toolhit, tool, setting, self.disable_env_checker, **self.gym_kwargs)
+                       for _ in range(n_envs)]
                 if is_async:
                     vec = _LazyAsyncVectorEnv(fns, *(spaces or (None, None, None)))
                     spaces = (vec.observation_space, vec.action_space, vec.metadata)

@@ -73,7 +73,7 @@ def test_create_envs_is_one_group_per_tool_one_task_per_setting():
     assert list(envs) == ["shoe", "book"] and all(list(v) == [2, 3] for v in envs.values())
     vec = envs["book"][3]
     obs, _ = vec.reset(seed=[0, 1])
-    assert obs["keypoints"].shape == (2, 7, 2) and obs["agent_pos"].shape == (2, 23)
+    assert obs["keypoints"].shape == (2, 14) and obs["agent_pos"].shape == (2, 23)  # flat, as the datasets
     assert obs["environment_state"].shape == (2, 4)
     assert vec.call("task")[0] == "book_setting3" and vec.call("_max_episode_steps")[0] == 200
     assert not np.array_equal(obs["keypoints"][0], obs["keypoints"][1])
@@ -84,7 +84,7 @@ def test_create_envs_is_one_group_per_tool_one_task_per_setting():
     lazy = ToolHitEnvConfig(tools=["scoop"], settings=[1, 3], obs_type="agent_pos").create_envs(2, use_async_envs=True)
     assert lazy["scoop"][3]._env is None
     obs, _ = lazy["scoop"][3].reset(seed=[0, 1])
-    assert obs["keypoints"].shape == (2, 7, 2) and lazy["scoop"][1]._env is None
+    assert obs["keypoints"].shape == (2, 14) and lazy["scoop"][1]._env is None
     lazy["scoop"][3].close()
 
 

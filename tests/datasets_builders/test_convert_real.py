@@ -25,8 +25,9 @@ SIZE = 96
 
 @pytest.fixture(scope="module")
 def episodes():
-    """Two real scripted ToolHit episodes with the camera on (hammer and book, setting 1)."""
-    return record_episodes(["hammer", "book"], [1], 1, SIZE)
+    """Two real scripted ToolHit episodes with the camera on (hammer and book, setting 1); the hammer
+    strikes with its butt (the wooden handle's end, next to the fingers), the book with its bottom middle."""
+    return record_episodes(["hammer", "book"], [1], 1, SIZE, hit_near={"hammer": (-0.05, -0.016), "book": (0.06, -0.205)})
 
 
 def write(fmt, where: Path, eps, **kw) -> tuple[Path, Path]:
