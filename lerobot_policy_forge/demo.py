@@ -136,7 +136,11 @@ def train_and_evaluate(args, root: Path) -> None:
     if runs.exists():
         shutil.rmtree(runs)  # training outputs are recreated on every demo run
     runs.mkdir(parents=True)
-    common = ["--dataset.repo_id=local/toolhit_mini", f"--dataset.root={root}", "--policy.type=forge",
+    from forge_datasets.build_sim import split_root
+
+    data = {"keypoints": ["--dataset.repo_id=local/toolhit_mini", f"--dataset.root={root}"],  # all tools
+            "actions": ["--dataset.repo_id=local/toolhit_mini_seen", f"--dataset.root={split_root(root, 'seen')}"]}
+    common = ["--policy.type=forge",
               "--policy.device=cpu", "--policy.push_to_hub=false", "--num_workers=0", "--wandb.enable=false",
               *[f for f in train_flags("cpu", "keypoints") if not f.startswith(("--steps", "--batch_size"))],
               f"--steps={args.train_steps}", "--batch_size=16", f"--save_freq={args.train_steps}",
@@ -145,7 +149,7 @@ def train_and_evaluate(args, root: Path) -> None:
                          ("actions", [f"--policy.keypoint_model_path={runs / 'keypoints/checkpoints/last/pretrained_model'}"])):
         t = time.time()
         print(f"\nlerobot-train --policy.type=forge --policy.stage={stage} ({args.train_steps} steps) ...", flush=True)
-        _run([str(bin_dir / "lerobot-train"), *common, f"--policy.stage={stage}", *extra,
+        _run([str(bin_dir / "lerobot-train"), *data[stage], *common, f"--policy.stage={stage}", *extra,
               f"--output_dir={runs / stage}"], runs / f"train_{stage}.log")
         print(f"  done in {time.time() - t:.0f} s, log {runs / f'train_{stage}.log'}")
     model = runs / "actions" / "checkpoints" / "last" / "pretrained_model"
@@ -181,7 +185,7 @@ def convert_recordings(out: Path, size: int) -> None:
     convert(["--input", str(recordings), "--format", "folder", "--annotations", str(annotations),
              "--root", str(root), "--repo-id", "local/recordings_forge"])
     ds = LeRobotDataset("local/recordings_forge", root=root)
-    kps = np.stack([np.asarray(k) for k in ds.hf_dataset["observation.keypoints"]])
+    kps = np.stack([np.asarray(k) for k in ds.hf_dataset["observation.keypoints"]]).reshape(-1, 7, 2)  # stored flat
     ep_index = np.asarray(ds.hf_dataset["episode_index"]).ravel()
     for i, e in enumerate(sorted(episodes, key=lambda e: e.name)):  # folders are read in name order
         errors, _ = tracking_errors(e, kps[ep_index == i])
