@@ -265,9 +265,9 @@ class ToolHitEnv(gym.Env):
         self._steps = 0
         self._no_grip_steps = 0
         self.tool_keypoints_local = kp.choose_tool_keypoints(self)
-        px, _ = kp.project_keypoints(self)
-        self._env_state = px[:2].reshape(-1).astype(np.float32)  # first-frame hit and target pixels
         obs = self._get_obs()
+        self._env_state = obs["keypoints"][:2].reshape(-1).copy()  # first-frame hit and target pixels
+        obs["environment_state"] = self._env_state.copy()
         return obs, self._info(success=False, dropped=False, wrong_contact=False)
 
     def _check_hit_index(self, value) -> int:
