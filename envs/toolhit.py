@@ -29,7 +29,6 @@ import numpy as np
 from gymnasium import spaces
 
 from . import keypoints as kp
-from .camera import project
 from .hitpoints import boundary_table, hit_point_local, sample_hit
 from .keypoints import N_KEYPOINTS, N_TOOL_KEYPOINTS
 from .scene import GROUP_PANDA_COLLISION, GROUP_PANDA_VISUAL, GROUP_SCENE, build_model

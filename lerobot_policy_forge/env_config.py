@@ -116,7 +116,6 @@ class ToolHitEnvConfig(EnvConfig):
         Asynchronous envs are created lazily, one task's workers at a time (LeRobot's own
         `_LazyAsyncVectorEnv`, as for LIBERO and Meta-World): 9 tasks x n_envs MuJoCo workers at once
         would not fit in memory."""
-        import gym_toolhit  # noqa: F401  (registers the id in spawned workers too)
         from lerobot.envs.utils import _LazyAsyncVectorEnv
 
         is_async = use_async_envs and n_envs > 1
