@@ -44,13 +44,17 @@ class StrikeJudge:
     def wrong_part_ends_episode(self) -> bool:
         return self.rule == "strict"
 
-    def held(self, data) -> bool:
-        """Both finger pads touch the tool."""
+    def pads_touching(self, data) -> int:
+        """How many finger pads (0, 1, 2) touch the tool."""
         if data.ncon == 0:
-            return False
+            return 0
         g = data.contact.geom[: data.ncon]
         tool = self.is_tool[g]
-        return all(bool(((g[:, 0] == p) & tool[:, 1] | (g[:, 1] == p) & tool[:, 0]).any()) for p in self.pads)
+        return sum(bool(((g[:, 0] == p) & tool[:, 1] | (g[:, 1] == p) & tool[:, 0]).any()) for p in self.pads)
+
+    def held(self, data) -> bool:
+        """Both finger pads touch the tool."""
+        return self.pads_touching(data) == len(self.pads)
 
     def __call__(self, data, hit_pos: np.ndarray, down_speed: float, tool_rot: np.ndarray,
                  cube_xy: np.ndarray) -> tuple[bool, bool]:

@@ -185,7 +185,6 @@ class ToolHitEnv(gym.Env):
         self.tool_geoms = np.flatnonzero(m.geom_bodyid == self.tool_body)
         # geom id -> flag lookups, so a contact check is one fancy-index per physics chunk
         self._is_tool_geom = m.geom_bodyid == self.tool_body
-        self._is_pad_geom = np.isin(np.arange(m.ngeom), self.pad_geoms)
         self._keypoint_owner = np.array([self.tool_body, self.target_body] + [self.tool_body] * N_TOOL_KEYPOINTS)
         self.hit_site = name2id(mujoco.mjtObj.mjOBJ_SITE, "hit")
         joint_names = [f"joint{i}" for i in range(1, 8)]
@@ -368,12 +367,7 @@ class ToolHitEnv(gym.Env):
 
     # ------------------------------------------------------------------ contacts
     def _tool_touches_fingers(self) -> bool:
-        d = self.data
-        if d.ncon == 0:
-            return False
-        geoms = d.contact.geom[: d.ncon]
-        pad, tool = self._is_pad_geom[geoms], self._is_tool_geom[geoms]
-        return bool(((pad[:, 0] & tool[:, 1]) | (pad[:, 1] & tool[:, 0])).any())
+        return self.judge.pads_touching(self.data) > 0
 
     # ------------------------------------------------------------------ keypoints (keypoints.py)
     def keypoints_world(self) -> np.ndarray:
