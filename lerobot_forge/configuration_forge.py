@@ -19,7 +19,8 @@ OBS_ENV_STATE = "observation.environment_state"  # [hit_x, hit_y, target_x, targ
 OBS_KEYPOINTS_FUTURE = "observation.keypoints_future"
 KEYPOINTS_FUTURE_IS_PAD = "keypoints_future_is_pad"
 STAGES = ("keypoints", "actions")
-VARIANTS = ("forge", "fm", "gt_keypoints")
+VARIANTS = ("forge", "fm", "gt_keypoints", "atm", "fm_affordance")
+TOOL_POINTS_FIRST = 2  # keypoints[2:] are the tool points (mask + farthest-point sampling); 0, 1 hitting, target
 
 
 @PreTrainedConfig.register_subclass("forge")
@@ -28,11 +29,25 @@ class ForgeConfig(PreTrainedConfig):
     """FORGE: System 2 (`KeypointFlow`, keypoint motion predictor) and System 1 (`ActionFlow`, grounded
     execution policy), both conditional flow matching. Variants of the same policy:
     `forge` (two systems), `fm` (end-to-end flow matching on image, state and the initial hitting and
-    target points, `observation.environment_state`: the paper's FM baseline) and `gt_keypoints` (System 1 conditioned on ground-truth future keypoints, Tab. 3)."""
+    target points, `observation.environment_state`: the paper's FM baseline), `gt_keypoints` (System 1
+    conditioned on ground-truth future keypoints: the paper's pre-extracted keypoint trajectories,
+    Tab. 2), `atm` (ATM-style: a function-agnostic track predictor, System 2 on the 5 tool points only,
+    none of them the hitting or target point, and System 1 on those tracks plus
+    `observation.environment_state`; docs/benchmark.md says how it departs from ATM) and
+    `fm_affordance` (`fm` plus a per-tool affordance image through its own encoder, Appx. A)."""
 
     stage: str = "keypoints"  # "keypoints": train System 2; "actions": train System 1 with System 2 frozen
-    variant: str = "forge"  # "forge" | "fm" | "gt_keypoints"
-    keypoint_model_path: str | None = None  # stage-1 pretrained_model folder (needed for stage=actions, variant=forge)
+    variant: str = "forge"  # "forge" | "fm" | "gt_keypoints" | "atm" | "fm_affordance"
+    keypoint_model_path: str | None = None  # stage-1 pretrained_model folder (stage=actions, variant forge or atm)
+    # System 1's keypoint condition starts at the current step, [x_t, X^_{t+1:t+H}] (Eq. 5's X_{t:t+H}),
+    # instead of the plan X^_{t+1:t+H} alone (variants forge, atm, gt_keypoints)
+    condition_current_keypoints: bool = False
+    # fm_affordance: a folder with index.json ({task string: PNG file}) and one affordance image per tool
+    # (`python -m forge_datasets.affordance --out DIR` renders ToolHit's 7); read once at training, the
+    # images are then saved in the checkpoint, so a trained policy needs nothing but its own folder
+    affordance_dir: str | None = None
+    affordance_tasks: list[str] = field(default_factory=list)  # filled from affordance_dir: row i = image i
+    affordance_size: int = 64  # affordance images are resized to this square size, pixels
 
     n_obs_steps: int = 8  # history horizon (control steps) of state and keypoints; the image is the current one
     horizon: int = 8  # H: predicted keypoint trajectory length (steps)
@@ -76,13 +91,19 @@ class ForgeConfig(PreTrainedConfig):
             raise ValueError(f"policy.stage={self.stage!r}: choose one of {STAGES}")
         if self.variant not in VARIANTS:
             raise ValueError(f"policy.variant={self.variant!r}: choose one of {VARIANTS}")
-        if self.variant != "forge" and self.stage == "keypoints":
+        if not self.has_system2 and self.stage == "keypoints":
             raise ValueError(f"policy.variant={self.variant} has no System 2: train it with --policy.stage=actions")
-        if self.stage == "actions" and self.variant == "forge" and not self.keypoint_model_path and not self.pretrained_path:
+        if self.stage == "actions" and self.has_system2 and not self.keypoint_model_path and not self.pretrained_path:
             raise ValueError(
-                "policy.stage=actions needs the frozen System 2: set --policy.keypoint_model_path to the stage-1 "
-                "run's checkpoints/last/pretrained_model"
+                f"policy.stage=actions --policy.variant={self.variant} needs the frozen System 2: set "
+                f"--policy.keypoint_model_path to the stage-1 (--policy.variant={self.variant}) run's "
+                "checkpoints/last/pretrained_model"
             )
+        if self.variant == "fm_affordance" and not self.affordance_dir and not self.affordance_tasks:
+            raise ValueError("policy.variant=fm_affordance needs the affordance images: set --policy.affordance_dir "
+                             "(render ToolHit's with: python -m forge_datasets.affordance --out DIR)")
+        if self.affordance_size < 8:
+            raise ValueError(f"policy.affordance_size must be >= 8 pixels, got {self.affordance_size}")
         for name in ("n_obs_steps", "horizon", "num_keypoints", "chunk_size", "n_action_steps", "num_inference_steps"):
             if getattr(self, name) < 1:
                 raise ValueError(f"policy.{name} must be >= 1, got {getattr(self, name)}")
@@ -110,7 +131,7 @@ class ForgeConfig(PreTrainedConfig):
         if not self.image_features:
             raise ValueError("forge needs a camera image among the inputs (observation.images.*)")
         kp = self.input_features.get(OBS_KEYPOINTS)
-        if kp is None and self.variant != "fm":
+        if kp is None and self.variant not in ("fm", "fm_affordance"):
             raise ValueError(
                 f"the dataset has no {OBS_KEYPOINTS}: build it with forge-build-sim or forge-convert-real "
                 "(which add the keypoint features), or train --policy.variant=fm"
@@ -122,11 +143,11 @@ class ForgeConfig(PreTrainedConfig):
             raise ValueError(
                 f"{OBS_KEYPOINTS} has shape {tuple(kp.shape)} but --policy.num_keypoints={k}: set --policy.num_keypoints={n}"
             )
-        if self.variant == "fm":
+        if self.uses_env_state:
             env = self.input_features.get(OBS_ENV_STATE)
             if env is None or tuple(env.shape) != (4,):
                 raise ValueError(
-                    f"--policy.variant=fm conditions on {OBS_ENV_STATE} (the initial hitting and target points, 4 "
+                    f"--policy.variant={self.variant} conditions on {OBS_ENV_STATE} (the initial hitting and target points, 4 "
                     f"pixels), which the dataset {'lacks' if env is None else f'has with shape {tuple(env.shape)}'}: "
                     "rebuild it with this forge-build-sim"
                 )
@@ -142,6 +163,23 @@ class ForgeConfig(PreTrainedConfig):
                                  f"{k} keypoints, but --policy.horizon={self.horizon}: set --policy.horizon={steps}")
         if self.stage == "actions" and self.action_feature is None:
             raise ValueError("--policy.stage=actions needs an 'action' feature in the dataset")
+
+    @property
+    def has_system2(self) -> bool:
+        """forge and atm predict keypoint tracks with a trained System 2."""
+        return self.variant in ("forge", "atm")
+
+    @property
+    def uses_env_state(self) -> bool:
+        """The variants told the initial hitting and target points (observation.environment_state)."""
+        return self.variant in ("fm", "fm_affordance", "atm")
+
+    @property
+    def track_indices(self) -> list[int]:
+        """The keypoints System 2 predicts and System 1 is conditioned on: all K, or for atm only the
+        tool points (no hitting, no target point: a function-agnostic track set)."""
+        first = TOOL_POINTS_FIRST if self.variant == "atm" else 0
+        return list(range(first, self.num_keypoints))
 
     @property
     def image_key(self) -> str:
@@ -163,8 +201,11 @@ class ForgeConfig(PreTrainedConfig):
         return int(self.action_feature.shape[0]) if self.action_feature is not None else 0
 
     @property
-    def observation_delta_indices(self) -> list[int]:
-        return list(range(1 - self.n_obs_steps, 1))
+    def observation_delta_indices(self) -> list[int] | None:
+        # None with no history: LeRobot then reads each observation from the sample's own row. A window,
+        # even [0], is one query per observation key, and each query formats every column of its rows
+        # (datasets' Column under LeRobot's custom transform): 3-4x slower loading (docs/policy.md)
+        return list(range(1 - self.n_obs_steps, 1)) if self.n_obs_steps > 1 else None
 
     @property
     def action_delta_indices(self) -> list[int] | None:

@@ -62,7 +62,7 @@ class KeypointFlow(nn.Module):
     def __init__(self, cfg: ForgeConfig):
         super().__init__()
         self.cfg = cfg
-        k, h = cfg.num_keypoints, cfg.horizon
+        k, h = len(cfg.track_indices), cfg.horizon  # K tracked points (all 7; the 5 tool points for atm)
         self.image = ImageEncoder(cfg)
         self.kp_encoder = mlp(cfg.n_obs_steps * k * 2, cfg.keypoint_feature_dim, cfg.hidden_dim)  # E_kp
         self.velocity = VelocityMLP((h, k, 2), cfg.image_feature_dim + cfg.keypoint_feature_dim, cfg.hidden_dim,
@@ -78,33 +78,48 @@ class KeypointFlow(nn.Module):
 
     def sample(self, image: Tensor, kp_hist: Tensor, generator: torch.Generator | None = None) -> Tensor:
         cond = self.condition(image, kp_hist)
-        shape = (image.shape[0], self.cfg.horizon, self.cfg.num_keypoints, 2)
+        shape = (image.shape[0], self.cfg.horizon, len(self.cfg.track_indices), 2)
         return integrate(lambda x, t: self.velocity(x, t, cond), shape, self.cfg.num_inference_steps,
                          self.cfg.integrator, image.device, generator)
+
+
+def plan_dim(cfg: ForgeConfig) -> int:
+    """Length of System 1's flat keypoint condition (see ActionFlow)."""
+    if cfg.variant in ("fm", "fm_affordance"):
+        return 2 * 2
+    steps = cfg.horizon + (1 if cfg.condition_current_keypoints else 0)
+    return steps * len(cfg.track_indices) * 2 + (2 * 2 if cfg.uses_env_state else 0)
 
 
 class ActionFlow(nn.Module):
     """System 1, the grounded execution policy pi_sys1(A_{t:t+H} | o_t, q_t, X~_{t:t+H}) (Eq. 5).
 
-    variant "fm" replaces the keypoint plan by the initial hitting and target points
-    (`observation.environment_state`): the FM baseline gets the same inputs as FORGE, image, state and
-    the initial hitting and target points (Sec. 4.1)."""
+    The keypoint condition (`plan`, flat) by variant: forge and gt_keypoints the (B, H, K, 2) plan, with
+    the current keypoints x_t in front when `condition_current_keypoints`; atm the tool points' tracks
+    likewise, plus the initial hitting and target points (`observation.environment_state`); fm and
+    fm_affordance those initial points only: every baseline gets the same inputs as FORGE, image, state
+    and the initial hitting and target points (Sec. 4.1). fm_affordance adds E_aff(I_aff), a
+    time-invariant image feature (Appx. A)."""
 
     def __init__(self, cfg: ForgeConfig):
         super().__init__()
         self.cfg = cfg
         self.image = ImageEncoder(cfg)
         self.state = mlp(cfg.n_obs_steps * cfg.state_dim, cfg.hidden_dim // 2, cfg.hidden_dim) if cfg.state_dim else None
-        plan_in = cfg.horizon * cfg.num_keypoints * 2 if cfg.variant != "fm" else 2 * 2
-        self.plan = mlp(plan_in, cfg.keypoint_feature_dim, cfg.hidden_dim)
+        self.plan = mlp(plan_dim(cfg), cfg.keypoint_feature_dim, cfg.hidden_dim)
+        self.affordance = ImageEncoder(cfg) if cfg.variant == "fm_affordance" else None  # E_aff
         cond = cfg.image_feature_dim + cfg.keypoint_feature_dim + (cfg.hidden_dim // 2 if cfg.state_dim else 0)
+        cond += cfg.image_feature_dim if self.affordance is not None else 0
         self.velocity = VelocityMLP((cfg.chunk_size, cfg.action_dim), cond, cfg.hidden_dim, cfg.num_blocks,
                                     cfg.time_embed_dim)
 
-    def condition(self, image: Tensor, state_hist: Tensor | None, plan: Tensor) -> Tensor:
+    def condition(self, image: Tensor, state_hist: Tensor | None, plan: Tensor,
+                  affordance: Tensor | None = None) -> Tensor:
         parts = [self.image(image), self.plan(plan.flatten(1))]
         if self.state is not None:
             parts.append(self.state(state_hist.flatten(1)))
+        if self.affordance is not None:
+            parts.append(self.affordance(affordance))
         return torch.cat(parts, dim=-1)
 
     def loss(self, cond: Tensor, actions: Tensor, mask: Tensor | None) -> Tensor:
@@ -114,6 +129,28 @@ class ActionFlow(nn.Module):
         shape = (cond.shape[0], self.cfg.chunk_size, self.cfg.action_dim)
         return integrate(lambda x, t: self.velocity(x, t, cond), shape, self.cfg.num_inference_steps,
                          self.cfg.integrator, cond.device, generator)
+
+
+def read_affordance_dir(path: Path, size: int) -> tuple[Tensor, list[str]]:
+    """index.json ({task string: image file}) and its images -> ((N, 3, size, size) in [0, 1], tasks)."""
+    import numpy as np
+    from PIL import Image
+
+    index_file = path / "index.json"
+    if not index_file.exists():
+        raise FileNotFoundError(f"--policy.affordance_dir={path} has no index.json: render ToolHit's affordance images "
+                                f"with: python -m forge_datasets.affordance --out {path}")
+    index = json.loads(index_file.read_text())
+    if not isinstance(index, dict) or not index:
+        raise ValueError(f"{index_file} must map task strings to image files, got {type(index).__name__}")
+    images = []
+    for task, name in index.items():
+        f = path / name
+        if not f.exists():
+            raise FileNotFoundError(f"{index_file} names {name} for task {task!r}, which is not in {path}")
+        img = Image.open(f).convert("RGB").resize((size, size), Image.BILINEAR)
+        images.append(torch.from_numpy(np.asarray(img).copy()).permute(2, 0, 1).float() / 255.0)
+    return torch.stack(images), list(index)
 
 
 class ForgePolicy(PreTrainedPolicy):
@@ -128,8 +165,10 @@ class ForgePolicy(PreTrainedPolicy):
         self.config = config
         h, w = config.image_size
         self.register_buffer("px_scale", torch.tensor([w / 2.0, h / 2.0]), persistent=False)
-        self.keypoint_flow = KeypointFlow(config) if config.variant == "forge" else None
+        self.keypoint_flow = KeypointFlow(config) if config.has_system2 else None
         self.action_flow = ActionFlow(config) if config.stage == "actions" else None
+        if config.variant == "fm_affordance" and config.stage == "actions":
+            self._init_affordance()
         if config.stage == "actions" and self.keypoint_flow is not None:
             if config.pretrained_path is None:  # fresh stage-2 training; a reload gets the weights from its checkpoint
                 self._load_keypoint_model(Path(config.keypoint_model_path))
@@ -149,6 +188,9 @@ class ForgePolicy(PreTrainedPolicy):
                 "run's checkpoints/last/pretrained_model"
             )
         stage1 = json.loads(cfg_file.read_text())
+        if stage1.get("variant", "forge") != self.config.variant:
+            raise ValueError(f"--policy.keypoint_model_path={path} is a stage-1 --policy.variant={stage1.get('variant')} "
+                             f"model, this run is --policy.variant={self.config.variant}: train its own stage 1")
         for name in ("num_keypoints", "horizon", "n_obs_steps", "vision_backbone", "image_feature_dim",
                      "keypoint_feature_dim", "hidden_dim", "num_blocks", "time_embed_dim"):
             if stage1.get(name) != getattr(self.config, name):
@@ -159,6 +201,35 @@ class ForgePolicy(PreTrainedPolicy):
         if not sub:
             raise ValueError(f"{weights} holds no System 2 (keypoint_flow) weights: is it a stage-1 forge checkpoint?")
         self.keypoint_flow.load_state_dict(sub, strict=True)
+
+    # ------------------------------------------------------------------ affordance images (fm_affordance)
+    def _init_affordance(self) -> None:
+        """A (N, 3, S, S) buffer of the affordance images, row i for task `affordance_tasks[i]`: read from
+        `affordance_dir` for a fresh training, else zeros that the checkpoint's weights overwrite (so a
+        saved policy needs nothing but its own folder)."""
+        c, s = self.config, self.config.affordance_size
+        if not c.affordance_tasks:  # a fresh training (a saved policy lists its tasks in config.json)
+            images, tasks = read_affordance_dir(Path(c.affordance_dir), s)
+            c.affordance_tasks = tasks
+        else:
+            images = torch.zeros(len(c.affordance_tasks), 3, s, s)
+        self.register_buffer("affordance_images", images)  # persistent: saved in model.safetensors
+
+    def _affordance(self, batch: dict) -> Tensor:
+        """(B, 3, S, S): each sample's affordance image, found by its task string."""
+        tasks = batch.get("task")
+        if tasks is None:
+            raise KeyError("--policy.variant=fm_affordance finds each sample's affordance image by its task string, "
+                           "but the batch has no 'task': use a LeRobotDataset / env that provides it")
+        if isinstance(tasks, str):
+            tasks = [tasks]
+        known = {t: i for i, t in enumerate(self.config.affordance_tasks)}
+        missing = sorted({t for t in tasks if t not in known})
+        if missing:
+            raise KeyError(f"no affordance image for task {missing[0]!r}; the policy has images for "
+                           f"{self.config.affordance_tasks}: add it to --policy.affordance_dir's index.json")
+        idx = torch.tensor([known[t] for t in tasks], device=self.affordance_images.device)
+        return self.affordance_images[idx]
 
     def train(self, mode: bool = True):
         super().train(mode)
@@ -206,11 +277,14 @@ class ForgePolicy(PreTrainedPolicy):
         windowed = {OBS_KEYPOINTS: 4, OBS_STATE: 3, OBS_KEYPOINTS_FUTURE: 5}.get(key, 5)
         return x[:, -1] if x.dim() == windowed else x
 
-    def _history(self, batch: dict, key: str, ndim_single: int) -> Tensor:
-        """(B, n_obs, ...): the training window as given, or at inference the rolling queue of observations."""
+    def _history(self, batch: dict, key: str, ndim_single: int, training: bool = False) -> Tensor:
+        """(B, n_obs, ...): the training window as given (a single step when n_obs_steps is 1: LeRobot loads
+        no window then), or at inference the rolling queue of observations."""
         x = batch[key]
         if x.dim() == ndim_single + 1:
             return x
+        if training:
+            return x.unsqueeze(1)
         q = self._queues[key]
         if not q:
             q.extend([x] * self.config.n_obs_steps)  # pad the start of an episode with the first observation
@@ -228,43 +302,52 @@ class ForgePolicy(PreTrainedPolicy):
         return plan_px + offset * on
 
     def _plan(self, batch: dict, image: Tensor, kp_hist: Tensor, training: bool) -> Tensor:
-        """The keypoint condition of System 1, normalised: (B, H, K, 2) or (B, 2, 2) for variant fm."""
+        """System 1's keypoint condition, normalised and flat (B, plan_dim): see ActionFlow."""
         c = self.config
-        if c.variant == "fm":
-            return self._initial_points(batch)
+        if c.variant in ("fm", "fm_affordance"):
+            return self._initial_points(batch).flatten(1)
+        idx = c.track_indices
         if c.variant == "gt_keypoints":
             if OBS_KEYPOINTS_FUTURE not in batch:
-                raise KeyError(f"--policy.variant=gt_keypoints needs {OBS_KEYPOINTS_FUTURE} in every batch (an oracle)")
+                raise KeyError(f"--policy.variant=gt_keypoints needs {OBS_KEYPOINTS_FUTURE} in every batch (an oracle: "
+                               "a dataset, or lerobot-eval --env.oracle_keypoints=true)")
             plan_px = self._current(batch, OBS_KEYPOINTS_FUTURE)
         else:
             with torch.no_grad():
-                plan_px = self._denorm_kp(self.keypoint_flow.sample(image, kp_hist))
+                plan_px = self._denorm_kp(self.keypoint_flow.sample(image, kp_hist[:, :, idx]))
             self.last_keypoint_plan = plan_px.detach()
             if training:
                 plan_px = self._perturb(plan_px)
-        return self._norm_kp(plan_px)
+        plan = self._norm_kp(plan_px[:, :, idx] if plan_px.shape[2] != len(idx) else plan_px)
+        parts = [plan.flatten(1)]
+        if c.condition_current_keypoints:  # x_t: the observed keypoints of the current step
+            parts.insert(0, kp_hist[:, -1, idx].flatten(1))
+        if c.uses_env_state:
+            parts.append(self._initial_points(batch).flatten(1))
+        return torch.cat(parts, dim=-1)
 
     # ------------------------------------------------------------------ training
-    def _kp_hist(self, batch: dict) -> Tensor | None:
+    def _kp_hist(self, batch: dict, training: bool = False) -> Tensor | None:
         if OBS_KEYPOINTS not in batch:
             return None  # variant fm on a dataset without keypoints
-        return self._norm_kp(self._history(batch, OBS_KEYPOINTS, 3))
+        return self._norm_kp(self._history(batch, OBS_KEYPOINTS, 3, training))
 
     def forward(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict]:
         c = self.config
         batch = self._unflatten(batch)
         image = self._current(batch, c.image_key)
-        kp_hist = self._kp_hist(batch)
+        kp_hist = self._kp_hist(batch, training=True)
         if c.stage == "keypoints":
-            future = self._norm_kp(self._current(batch, OBS_KEYPOINTS_FUTURE))
+            idx = c.track_indices
+            future = self._norm_kp(self._current(batch, OBS_KEYPOINTS_FUTURE)[:, :, idx])
             mask = None
             if KEYPOINTS_FUTURE_IS_PAD in batch:
                 mask = (~batch[KEYPOINTS_FUTURE_IS_PAD].bool()).view(future.shape[0], c.horizon, 1, 1)
-            loss = self.keypoint_flow.loss(image, kp_hist, future, mask)
+            loss = self.keypoint_flow.loss(image, kp_hist[:, :, idx], future, mask)
             return loss, {"loss_keypoints": loss.item()}
         plan = self._plan(batch, image, kp_hist, training=True)
-        state = self._history(batch, OBS_STATE, 2) if c.state_dim else None
-        cond = self.action_flow.condition(image, state, plan)
+        state = self._history(batch, OBS_STATE, 2, training=True) if c.state_dim else None
+        cond = self.action_flow.condition(image, state, plan, self._affordance(batch) if c.variant == "fm_affordance" else None)
         mask = None
         if "action_is_pad" in batch:
             mask = (~batch["action_is_pad"].bool())[..., None]
@@ -280,7 +363,7 @@ class ForgePolicy(PreTrainedPolicy):
         batch = self._unflatten(batch)
         image = self._current(batch, self.config.image_key)
         kp_hist = self._kp_hist(batch)
-        self.last_keypoint_plan = self._denorm_kp(self.keypoint_flow.sample(image, kp_hist))
+        self.last_keypoint_plan = self._denorm_kp(self.keypoint_flow.sample(image, kp_hist[:, :, self.config.track_indices]))
         return self.last_keypoint_plan
 
     @torch.no_grad()
@@ -294,7 +377,8 @@ class ForgePolicy(PreTrainedPolicy):
         kp_hist = self._kp_hist(batch)
         plan = self._plan(batch, image, kp_hist, training=False)
         state = self._history(batch, OBS_STATE, 2) if c.state_dim else None
-        return self.action_flow.sample(self.action_flow.condition(image, state, plan))
+        aff = self._affordance(batch) if c.variant == "fm_affordance" else None
+        return self.action_flow.sample(self.action_flow.condition(image, state, plan, aff))
 
     @torch.no_grad()
     def select_action(self, batch: dict[str, Tensor], **kwargs) -> Tensor:

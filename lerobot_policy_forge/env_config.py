@@ -25,6 +25,7 @@ from gym_toolhit.toolhit import AGENT_POS_DIM, ENV_STATE_DIM, N_KEYPOINTS
 
 OBS_KEYPOINTS = "observation.keypoints"
 OBS_KEYPOINTS_VISIBLE = "observation.keypoints_visible"
+OBS_KEYPOINTS_FUTURE = "observation.keypoints_future"
 UNSEEN_TOOLS = ["scoop", "shoe", "book"]  # the paper's held-out tools (Sec. 4.1)
 
 
@@ -41,10 +42,64 @@ class FlatKeypoints(gym.ObservationWrapper):
         return {**observation, "keypoints": observation["keypoints"].reshape(-1)}
 
 
-def make_toolhit(tool: str, setting: int, disable_env_checker: bool, **kwargs) -> gym.Env:
+class OracleKeypoints(gym.Wrapper):
+    """Adds `keypoints_future` (H * 7 * 2,), the paper's pre-extracted keypoint trajectories (Tab. 2): at
+    every seeded reset an MPPI demonstration is planned from the same seed in a camera-off copy of the
+    env (forge-build-sim's planner and settings), and step t is told that demonstration's keypoints at
+    t+1 .. t+H (its last frame repeated past its end), whatever the policy does. An oracle for the
+    representation ablation, not a deployable input. An unseeded reset (a vector env's autoreset,
+    whose episode lerobot-eval discards) gets no plan: the current keypoints, repeated."""
+
+    def __init__(self, env: gym.Env, horizon: int = 8):
+        super().__init__(env)
+        self.horizon = horizon
+        spaces = dict(env.observation_space.spaces)
+        spaces["keypoints_future"] = gym.spaces.Box(-np.inf, np.inf, shape=(horizon * N_KEYPOINTS * 2,), dtype=np.float32)
+        self.observation_space = gym.spaces.Dict(spaces)
+        self._track: np.ndarray | None = None  # (T + 1, 7, 2) the demonstration's keypoints, pixels
+        self._t = 0
+
+    def _plan(self, seed: int) -> np.ndarray:
+        from forge_datasets.mppi import plan_episode
+
+        u = self.env.unwrapped
+        twin = type(u)(tool=u.tool, setting=u.setting, obs_type="agent_pos", observation_height=u.height,
+                       observation_width=u.width, success_rule=u.judge.rule)
+        rec = plan_episode(twin, seed)
+        obs, _ = twin.reset(seed=seed)
+        track = [obs["keypoints"]]
+        for a in rec["actions"]:
+            obs, *_ = twin.step(np.asarray(a, dtype=np.float32))
+            track.append(obs["keypoints"])
+        twin.close()
+        return np.asarray(track, dtype=np.float32)
+
+    def _with_future(self, obs: dict) -> dict:
+        if self._track is None:
+            future = np.repeat(np.asarray(obs["keypoints"], np.float32).reshape(1, -1), self.horizon, axis=0)
+        else:
+            idx = np.minimum(self._t + 1 + np.arange(self.horizon), len(self._track) - 1)
+            future = self._track[idx].reshape(self.horizon, -1)
+        return {**obs, "keypoints_future": future.reshape(-1)}
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        obs, info = self.env.reset(seed=seed, options=options)
+        self._track = self._plan(seed) if seed is not None else None
+        self._t = 0
+        return self._with_future(obs), info
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        self._t += 1
+        return self._with_future(obs), reward, terminated, truncated, info
+
+
+def make_toolhit(tool: str, setting: int, disable_env_checker: bool, oracle_keypoints: bool = False,
+                 **kwargs) -> gym.Env:
     import gym_toolhit  # noqa: F401  (registers the id in spawned workers too)
 
-    return FlatKeypoints(gym.make(ENV_ID, disable_env_checker=disable_env_checker, tool=tool, setting=setting, **kwargs))
+    env = FlatKeypoints(gym.make(ENV_ID, disable_env_checker=disable_env_checker, tool=tool, setting=setting, **kwargs))
+    return OracleKeypoints(env) if oracle_keypoints else env
 
 
 @EnvConfig.register_subclass("toolhit")
@@ -61,6 +116,9 @@ class ToolHitEnvConfig(EnvConfig):
     render_mode: str = "rgb_array"
     visual_meshes: bool = False  # render the Panda's full visual meshes (slower) instead of its collision meshes
     success_rule: str = "strict"  # the paper's scoring; "any_contact" is looser (docs/env.md), not for results
+    # add observation.keypoints_future from an MPPI demonstration planned from each episode's seed
+    # (OracleKeypoints): the oracle input of --policy.variant=gt_keypoints, for the representation ablation
+    oracle_keypoints: bool = False
     features: dict[str, PolicyFeature] = field(default_factory=dict)
     features_map: dict[str, str] = field(
         default_factory=lambda: {
@@ -69,6 +127,7 @@ class ToolHitEnvConfig(EnvConfig):
             "environment_state": OBS_ENV_STATE,  # first-frame hitting and target points: every method's input
             "keypoints": OBS_KEYPOINTS,
             "keypoints_visible": OBS_KEYPOINTS_VISIBLE,
+            "keypoints_future": OBS_KEYPOINTS_FUTURE,
             "pixels/agentview": f"{OBS_IMAGES}.agentview",
         }
     )
@@ -93,6 +152,8 @@ class ToolHitEnvConfig(EnvConfig):
             "keypoints": PolicyFeature(type=FeatureType.STATE, shape=(2 * N_KEYPOINTS,)),
             "keypoints_visible": PolicyFeature(type=FeatureType.STATE, shape=(N_KEYPOINTS,)),
         }
+        if self.oracle_keypoints:
+            self.features["keypoints_future"] = PolicyFeature(type=FeatureType.STATE, shape=(8 * 2 * N_KEYPOINTS,))
         if "pixels" in self.obs_type:
             self.features["pixels/agentview"] = PolicyFeature(
                 type=FeatureType.VISUAL, shape=(self.observation_height, self.observation_width, 3)
@@ -108,6 +169,7 @@ class ToolHitEnvConfig(EnvConfig):
             "visual_meshes": self.visual_meshes,
             "success_rule": self.success_rule,
             "max_episode_steps": self.episode_length,  # consumed by gym.make (TimeLimit)
+            "oracle_keypoints": self.oracle_keypoints,  # consumed by make_toolhit
         }
 
     def create_envs(self, n_envs: int, use_async_envs: bool = False) -> dict[str, dict[int, gym.vector.VectorEnv]]:

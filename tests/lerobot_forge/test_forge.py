@@ -276,3 +276,108 @@ def test_two_stages_through_lerobot_train_then_lerobot_eval(tiny_toolhit, tmp_pa
          f"--output_dir={tmp_path / 'eval'}"], tmp_path)
     info = json.loads((tmp_path / "eval" / "eval_info.json").read_text())
     assert info["per_task"][0]["task_group"] == "scoop" and info["overall"]["n_episodes"] == 1
+
+
+def test_atm_tracks_only_the_tool_points(tmp_path):
+    """ATM-style: System 2 predicts the 5 tool points (no hitting, no target point); System 1 sees
+    those tracks and the initial hitting and target points; a forge stage 1 is refused for it."""
+    s2 = make("keypoints", variant="atm")
+    data = batch()
+    s2(data)
+    obs = {k: v[:, -1] for k, v in data.items() if k.startswith("observation") and "future" not in k}
+    assert s2.predict_keypoints(obs).shape == (4, 8, 5, 2)
+    # function-agnostic: moving the hitting and target points leaves the predicted tracks unchanged
+    torch.nn.init.normal_(s2.keypoint_flow.velocity.out[1].weight, std=0.1)
+    moved = obs["observation.keypoints"].clone()
+    moved[:, :2] += 10.0
+    torch.manual_seed(0)
+    a = s2.predict_keypoints(obs)
+    torch.manual_seed(0)
+    assert torch.equal(a, s2.predict_keypoints(dict(obs, **{"observation.keypoints": moved})))
+    s2.save_pretrained(tmp_path / "atm1")
+    s1 = make("actions", variant="atm", keypoint_model_path=str(tmp_path / "atm1"))
+    s1(data)
+    assert s1.predict_action_chunk(obs).shape == (4, 8, 7)
+    make("keypoints").save_pretrained(tmp_path / "forge1")
+    with pytest.raises(ValueError, match="stage-1 --policy.variant=forge model"):
+        make("actions", variant="atm", keypoint_model_path=str(tmp_path / "forge1"))
+    inputs, outputs = features()
+    no_env = {k: v for k, v in inputs.items() if k != "observation.environment_state"}
+    with pytest.raises(ValueError, match="variant=atm conditions on observation.environment_state"):
+        ForgeConfig(stage="actions", variant="atm", keypoint_model_path=str(tmp_path / "atm1"), input_features=no_env,
+                    output_features=outputs, **TINY).validate_features()
+
+
+def test_current_keypoints_condition(tmp_path):
+    """condition_current_keypoints: System 1 sees [x_t, plan]; moving x_t changes its actions."""
+    gt = make("actions", variant="gt_keypoints", condition_current_keypoints=True)
+    torch.nn.init.normal_(gt.action_flow.velocity.out[1].weight, std=0.1)
+    data = batch()
+    gt(data)
+    obs = {k: v[:, -1] for k, v in data.items() if k.startswith("observation")}
+
+    def chunk(o):
+        gt.reset()
+        torch.manual_seed(5)
+        return gt.predict_action_chunk(o)
+    moved = dict(obs, **{"observation.keypoints": obs["observation.keypoints"] + 20.0})
+    assert not torch.equal(chunk(obs), chunk(moved))
+    plain = make("actions", variant="gt_keypoints")
+    torch.nn.init.normal_(plain.action_flow.velocity.out[1].weight, std=0.1)
+    plain.reset()
+    torch.manual_seed(5)
+    a = plain.predict_action_chunk(obs)
+    plain.reset()
+    torch.manual_seed(5)
+    assert torch.equal(a, plain.predict_action_chunk(moved))
+
+
+def test_no_history_trains_on_single_frames():
+    """n_obs_steps=1 asks LeRobot for no observation window (faster loading); training on single
+    frames equals training on a window of one."""
+    policy = make("keypoints", n_obs_steps=1)
+    assert policy.config.observation_delta_indices is None
+    data = batch(n_obs=1)
+    single = {k: (v[:, 0] if k.startswith("observation") else v) for k, v in data.items()}
+    torch.manual_seed(0)
+    a, _ = policy(data)
+    torch.manual_seed(0)
+    b, _ = policy(single)
+    assert torch.allclose(a, b)
+
+
+def test_affordance_variant(tmp_path):
+    """fm_affordance: one image per task string, read once and saved in the checkpoint; refuses a
+    missing folder, a batch without task strings and an unknown task with one-line errors."""
+    from forge_datasets.affordance import task_string, write_affordance_dir
+
+    aff = write_affordance_dir(tmp_path / "aff", size=32, tools=["book", "scoop"])
+    with pytest.raises(ValueError, match="needs the affordance images: set --policy.affordance_dir"):
+        make("actions", variant="fm_affordance")
+    with pytest.raises(FileNotFoundError, match="has no index.json"):
+        make("actions", variant="fm_affordance", affordance_dir=str(tmp_path))
+    policy = make("actions", variant="fm_affordance", affordance_dir=str(aff), affordance_size=16)
+    assert policy.config.affordance_tasks == [task_string("book"), task_string("scoop")]
+    assert policy.affordance_images.shape == (2, 3, 16, 16) and policy.affordance_images.std() > 0
+    data = batch()
+    with pytest.raises(KeyError, match="batch has no 'task'"):
+        policy(data)
+    with pytest.raises(KeyError, match="no affordance image for task 'spoon'"):
+        policy(dict(data, task=["spoon"] * 4))
+    tasks = [task_string("book"), task_string("scoop")] * 2
+    policy(dict(data, task=tasks))
+    torch.nn.init.normal_(policy.action_flow.velocity.out[1].weight, std=0.1)
+    obs = {k: v[:, -1] for k, v in data.items() if k.startswith("observation") and "future" not in k}
+
+    def chunk(p, t):
+        p.reset()
+        torch.manual_seed(5)
+        return p.predict_action_chunk(dict(obs, task=t))
+    assert not torch.equal(chunk(policy, tasks), chunk(policy, tasks[::-1]))  # the image matters
+    policy.save_pretrained(tmp_path / "saved")
+    import shutil
+
+    shutil.rmtree(aff)  # the checkpoint alone suffices
+    loaded = ForgePolicy.from_pretrained(tmp_path / "saved")
+    assert torch.equal(loaded.affordance_images, policy.affordance_images)
+    assert torch.equal(chunk(loaded, tasks), chunk(policy, tasks))
