@@ -51,14 +51,25 @@ def configs(features, stage1_dir: Path) -> dict:
     for preset in ("cpu", "paper"):
         s1 = ForgeConfig(stage="keypoints", input_features=inputs, **common, **policy_kwargs(preset))
         get_policy_class("forge")(s1).save_pretrained(stage1_dir / preset)
+        # plan_cache_reuse=0: System 2 sampled for every batch, the compute-only worst case (the two
+        # batches below repeat, so a cache would hit every time)
         out[f"forge_{preset}"] = ForgeConfig(stage="actions", keypoint_model_path=str(stage1_dir / preset),
-                                             input_features=inputs, **common, **policy_kwargs(preset))
+                                             plan_cache_reuse=0, input_features=inputs, **common,
+                                             **policy_kwargs(preset))
+    # forge_cpu loading a one-step window of every observation key (how LeRobot loads any history)
+    out["forge_cpu_window1"] = out["forge_cpu"]
+    out["forge_cpu_stage1"] = ForgeConfig(stage="keypoints", input_features=inputs, **common, **policy_kwargs("cpu"))
+    out["forge_cpu_fm"] = ForgeConfig(stage="actions", variant="fm", input_features=inputs, **common,
+                                      **policy_kwargs("cpu"))
     return out
 
 
 def measure(name, cfg, root, repo_id, batch_size, chunks, train_steps):
     meta_ds = LeRobotDataset(repo_id, root=root)
-    ds = LeRobotDataset(repo_id, root=root, delta_timestamps=resolve_delta_timestamps(cfg, meta_ds.meta))
+    delta = resolve_delta_timestamps(cfg, meta_ds.meta)
+    if name.endswith("_window1"):  # the same policy loading a one-step window of every observation key
+        delta = {**(delta or {}), **{k: [0.0] for k in meta_ds.meta.features if k.startswith("observation.")}}
+    ds = LeRobotDataset(repo_id, root=root, delta_timestamps=delta)
     policy = get_policy_class(cfg.type)(cfg)
     pre, post = make_pre_post_processors(cfg, dataset_stats=meta_ds.meta.stats)
     loader = torch.utils.data.DataLoader(ds, batch_size=batch_size, shuffle=True, num_workers=0, drop_last=False)
@@ -80,6 +91,11 @@ def measure(name, cfg, root, repo_id, batch_size, chunks, train_steps):
             times.append(time.perf_counter() - t)
     n = len(batches[0]["index"])
     train_sps = n * len(times) / sum(times)
+    res = {"train_samples_per_s": train_sps, "data_samples_per_s": 1.0 / load_s, "batch": n,
+           "params_M": sum(p.numel() for p in policy.parameters()) / 1e6}
+    if getattr(cfg, "stage", "actions") == "keypoints":  # System 2 alone predicts no actions
+        print(f"{name:14s} train {train_sps:7.1f} samples/s  data {res['data_samples_per_s']:6.1f} samples/s", flush=True)
+        return res
     # inference: one env observation at a time, as lerobot-eval does
     policy.eval()
     policy.reset()
@@ -95,10 +111,8 @@ def measure(name, cfg, root, repo_id, batch_size, chunks, train_steps):
             post(policy.select_action(pre(dict(obs))))
             per_call.append(time.perf_counter() - t)
     per_step = sum(per_call) / len(per_call)
-    res = {"per_chunk_ms": 1000 * per_step * cfg.n_action_steps, "per_step_ms": 1000 * per_step,
-           "max_call_ms": 1000 * max(per_call), "n_action_steps": cfg.n_action_steps,
-           "train_samples_per_s": train_sps, "data_samples_per_s": 1.0 / load_s, "batch": n,
-           "params_M": sum(p.numel() for p in policy.parameters()) / 1e6}
+    res.update({"per_chunk_ms": 1000 * per_step * cfg.n_action_steps, "per_step_ms": 1000 * per_step,
+                "max_call_ms": 1000 * max(per_call), "n_action_steps": cfg.n_action_steps})
     print(f"{name:14s} chunk {res['per_chunk_ms']:9.1f} ms  step {res['per_step_ms']:8.1f} ms  "
           f"max call {res['max_call_ms']:8.1f} ms  "
           f"train {train_sps:7.1f} samples/s  data {res['data_samples_per_s']:6.1f} samples/s  "
@@ -135,6 +149,8 @@ def main() -> None:
     if "diffusion" in results:
         d = results["diffusion"]
         for name, r in results.items():
+            if "per_chunk_ms" not in r:
+                continue
             r["chunk_speedup_vs_diffusion"] = d["per_chunk_ms"] / r["per_chunk_ms"]
             r["train_speedup_vs_diffusion"] = r["train_samples_per_s"] / d["train_samples_per_s"]
     out = {"results": results, "machine": f"{platform.machine()} {os.cpu_count()} cores, torch {torch.__version__}",

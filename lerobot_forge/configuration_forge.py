@@ -65,6 +65,10 @@ class ForgeConfig(PreTrainedConfig):
 
     num_inference_steps: int = 10  # integration steps from noise (tau = 0) to data (tau = 1)
     integrator: str = "euler"  # "euler" | "midpoint"
+    # stage 2: a System 2 plan sampled for a frame serves that frame this many more times before it is
+    # resampled (0: a fresh sample every time). Plans are cached by the frame's dataset index; the 1-5 px
+    # perturbation is drawn afresh each time. Brings stage 2 near the `fm` variant's update time (docs/policy.md)
+    plan_cache_reuse: int = 3
     perturb_prob: float = 0.5  # probability that a predicted keypoint is shifted in stage-2 training (Sec. 3.3)
     perturb_min_px: float = 1.0  # shift magnitude range, pixels
     perturb_max_px: float = 5.0
@@ -102,6 +106,8 @@ class ForgeConfig(PreTrainedConfig):
         if self.variant == "fm_affordance" and not self.affordance_dir and not self.affordance_tasks:
             raise ValueError("policy.variant=fm_affordance needs the affordance images: set --policy.affordance_dir "
                              "(render ToolHit's with: python -m forge_datasets.affordance --out DIR)")
+        if self.plan_cache_reuse < 0:
+            raise ValueError(f"policy.plan_cache_reuse must be >= 0 (0: no cache), got {self.plan_cache_reuse}")
         if self.affordance_size < 8:
             raise ValueError(f"policy.affordance_size must be >= 8 pixels, got {self.affordance_size}")
         for name in ("n_obs_steps", "horizon", "num_keypoints", "chunk_size", "n_action_steps", "num_inference_steps"):

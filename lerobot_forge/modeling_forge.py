@@ -76,9 +76,13 @@ class KeypointFlow(nn.Module):
         cond = self.condition(image, kp_hist)
         return flow_matching_loss(lambda x, t: self.velocity(x, t, cond), future, mask)
 
+    @property
+    def sample_shape(self) -> tuple[int, int, int]:
+        return self.cfg.horizon, len(self.cfg.track_indices), 2
+
     def sample(self, image: Tensor, kp_hist: Tensor, generator: torch.Generator | None = None) -> Tensor:
         cond = self.condition(image, kp_hist)
-        shape = (image.shape[0], self.cfg.horizon, len(self.cfg.track_indices), 2)
+        shape = (image.shape[0], *self.sample_shape)
         return integrate(lambda x, t: self.velocity(x, t, cond), shape, self.cfg.num_inference_steps,
                          self.cfg.integrator, image.device, generator)
 
@@ -175,6 +179,8 @@ class ForgePolicy(PreTrainedPolicy):
             self.keypoint_flow.requires_grad_(False)
             self.keypoint_flow.eval()
         self.last_keypoint_plan: Tensor | None = None  # (B, H, K, 2) pixels, from the last System 2 call
+        self._plan_cache: Tensor | None = None  # (N, H, K, 2) pixels by dataset index (stage-2 training only)
+        self._plan_uses: Tensor | None = None  # (N,) reuses left per cached plan
         self.reset()
 
     # ------------------------------------------------------------------ stage-1 weights
@@ -313,8 +319,11 @@ class ForgePolicy(PreTrainedPolicy):
                                "a dataset, or lerobot-eval --env.oracle_keypoints=true)")
             plan_px = self._current(batch, OBS_KEYPOINTS_FUTURE)
         else:
-            with torch.no_grad():
-                plan_px = self._denorm_kp(self.keypoint_flow.sample(image, kp_hist[:, :, idx]))
+            if training and c.plan_cache_reuse > 0 and "index" in batch:
+                plan_px = self._cached_plans(batch["index"], image, kp_hist[:, :, idx])
+            else:
+                with torch.no_grad():
+                    plan_px = self._denorm_kp(self.keypoint_flow.sample(image, kp_hist[:, :, idx]))
             self.last_keypoint_plan = plan_px.detach()
             if training:
                 plan_px = self._perturb(plan_px)
@@ -325,6 +334,29 @@ class ForgePolicy(PreTrainedPolicy):
         if c.uses_env_state:
             parts.append(self._initial_points(batch).flatten(1))
         return torch.cat(parts, dim=-1)
+
+    @torch.no_grad()
+    def _cached_plans(self, index: Tensor, image: Tensor, kp_hist: Tensor) -> Tensor:
+        """(B, H, K, 2) pixels: System 2's plans for the frames `index` (dataset indices), each sampled
+        once and then reused `plan_cache_reuse` times; only the stale ones are sampled, in one batch."""
+        index = index.reshape(-1).long().cpu()
+        n = int(index.max()) + 1
+        if self._plan_cache is None or len(self._plan_cache) < n:
+            grow = max(n, 2 * len(self._plan_cache) if self._plan_cache is not None else n)
+            cache = torch.zeros(grow, *self.keypoint_flow.sample_shape, device=image.device)
+            uses = torch.zeros(grow, dtype=torch.long)
+            if self._plan_cache is not None:
+                cache[: len(self._plan_cache)] = self._plan_cache
+                uses[: len(self._plan_uses)] = self._plan_uses
+            self._plan_cache, self._plan_uses = cache, uses
+        stale = self._plan_uses[index] <= 0
+        if stale.any():
+            rows = stale.nonzero().squeeze(1).to(image.device)
+            self._plan_cache[index[stale].to(image.device)] = self._denorm_kp(
+                self.keypoint_flow.sample(image[rows], kp_hist[rows]))
+            self._plan_uses[index[stale]] = self.config.plan_cache_reuse + 1
+        self._plan_uses[index] -= 1
+        return self._plan_cache[index.to(image.device)].clone()
 
     # ------------------------------------------------------------------ training
     def _kp_hist(self, batch: dict, training: bool = False) -> Tensor | None:

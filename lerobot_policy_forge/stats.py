@@ -23,3 +23,16 @@ def rate(successes: int, n: int) -> dict:
 def fmt(successes: int, n: int) -> str:
     lo, hi = wilson(successes, n)
     return f"{successes}/{n} = {successes / max(n, 1):.2f} [{lo:.2f}, {hi:.2f}]"
+
+
+def one_sided_p(k1: int, n1: int, k2: int, n2: int) -> float:
+    """p-value of the one-sided two-proportion z-test (pooled) that rate 1 exceeds rate 2; 1.0 when
+    either n is 0 or both rates are 0 or 1 (no variance)."""
+    if n1 == 0 or n2 == 0:
+        return 1.0
+    pooled = (k1 + k2) / (n1 + n2)
+    se = math.sqrt(pooled * (1 - pooled) * (1 / n1 + 1 / n2))
+    if se == 0:
+        return 1.0
+    z = (k1 / n1 - k2 / n2) / se
+    return 0.5 * math.erfc(z / math.sqrt(2))

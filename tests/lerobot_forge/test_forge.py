@@ -381,3 +381,22 @@ def test_affordance_variant(tmp_path):
     loaded = ForgePolicy.from_pretrained(tmp_path / "saved")
     assert torch.equal(loaded.affordance_images, policy.affordance_images)
     assert torch.equal(chunk(loaded, tasks), chunk(policy, tasks))
+
+
+def test_plan_cache_reuses_each_frames_plan(tmp_path):
+    """Stage 2 samples System 2 once per frame and reuses the plan plan_cache_reuse times: the same
+    frame gets the same plan until it is stale, only stale frames are sampled."""
+    make("keypoints").save_pretrained(tmp_path / "s2")
+    policy = make("actions", keypoint_model_path=str(tmp_path / "s2"), plan_cache_reuse=2, perturb_prob=0.0)
+    data = dict(batch(), index=torch.tensor([10, 11, 12, 13]))
+    calls = []
+    sample = policy.keypoint_flow.sample
+    policy.keypoint_flow.sample = lambda img, kp: calls.append(len(img)) or sample(img, kp)
+    plans = []
+    for _ in range(4):
+        policy(data)
+        plans.append(policy.last_keypoint_plan)
+    assert calls == [4, 4]  # fresh, reused twice, then resampled
+    assert torch.equal(plans[0], plans[1]) and torch.equal(plans[1], plans[2]) and not torch.equal(plans[2], plans[3])
+    policy(dict(data, index=torch.tensor([12, 13, 14, 15])))
+    assert calls == [4, 4, 2]  # frames 14, 15 are new

@@ -1,0 +1,530 @@
+"""forge-benchmark: the paper's three tables on ToolHit, through LeRobot's own lerobot-train and lerobot-eval.
+
+    forge-benchmark --dataset data/toolhit --out outputs/benchmark --table all --steps 1500
+
+  main            Tab. 1, 4-to-3: forge, forge_xt (System 1 also told the current keypoints), fm, dp, atm
+  representation  Tab. 2: fm, fm_affordance (+ affordance image), fm_keypoints (+ oracle keypoint trajectories)
+  diversity       Tab. 3: forge_1to6 (stage 2 on the hammer), forge_4to3 (= main's forge), forge_6to1 (all but the book)
+
+--dataset is a forge-build-sim --root: DIR (all 7 tools: both stage-1 runs, action-free use) with
+DIR_seen beside it (the 4 seen tools: every action policy of Tab. 1 and 2). Tab. 3's training sets
+are cut from DIR by LeRobot's own `split_dataset` into OUT/data/. Every training run has its own
+LeRobot output_dir (OUT/runs/NAME) and the same budget, --steps at --batch-size (stage 1 too); every
+evaluation is one `lerobot-eval` per tool over the three settings with --episodes-per-setting
+rollouts from seed --eval-seed (the builder's seeds are >= 100000: disjoint), in OUT/eval/.
+
+Resumable: a finished run or evaluation is skipped, a killed run continues from its last
+checkpoint (`--resume=true`; checkpoints every --save-freq steps), a killed evaluation is redone
+(one tool: minutes). Rerunning a finished benchmark only rewrites the tables. Outputs:
+benchmarks/results/benchmark_{main,representation,diversity}.json, docs/benchmark.md and
+docs/figures/benchmark.png (--results-dir, --docs, --figure). Training logs: OUT/logs/.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import shutil
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from .stats import fmt, one_sided_p, rate
+
+BIN = Path(sys.executable).parent
+REPO = Path(__file__).resolve().parents[1]
+TOOLS = ["hammer", "tobject", "pickaxe", "mustard", "scoop", "shoe", "book"]
+SEEN = ["hammer", "tobject", "pickaxe", "mustard"]
+UNSEEN = ["scoop", "shoe", "book"]
+SETTINGS = [1, 2, 3]
+TABLES = {
+    "main": ["forge", "forge_xt", "fm", "dp", "atm"],
+    "representation": ["fm", "fm_affordance", "fm_keypoints"],
+    "diversity": ["forge_1to6", "forge_4to3", "forge_6to1"],
+}
+LABELS = {
+    "forge": "FORGE", "forge_xt": "FORGE, System 1 on [x_t, plan]", "fm": "FM", "dp": "DP (LeRobot diffusion)",
+    "atm": "ATM-style", "fm_affordance": "FM + affordance image", "fm_keypoints": "FM + keypoint trajectories (oracle)",
+    "forge_1to6": "FORGE (1-to-6)", "forge_4to3": "FORGE (4-to-3)", "forge_6to1": "FORGE (6-to-1)",
+}
+# the paper's success rates per tool and average (Tab. 1, 2, 3)
+PAPER = {
+    "main": {"fm": {"scoop": 0.07, "shoe": 0.03, "book": 0.16, "avg": 0.09},
+             "dp": {"scoop": 0.18, "shoe": 0.08, "book": 0.26, "avg": 0.17},
+             "atm": {"scoop": 0.12, "shoe": 0.06, "book": 0.06, "avg": 0.08},
+             "forge": {"scoop": 0.42, "shoe": 0.23, "book": 0.42, "avg": 0.36}},
+    "representation": {"fm": {"scoop": 0.07, "shoe": 0.03, "book": 0.16, "avg": 0.09},
+                       "fm_affordance": {"scoop": 0.34, "shoe": 0.11, "book": 0.16, "avg": 0.20},
+                       "human_video": {"scoop": 0.26, "shoe": 0.09, "book": 0.23, "avg": 0.19},
+                       "fm_keypoints": {"scoop": 0.50, "shoe": 0.31, "book": 0.67, "avg": 0.49}},
+    "diversity": {"forge_1to6": {"tobject": 0.26, "pickaxe": 0.34, "mustard": 0.17, "scoop": 0.14, "shoe": 0.10,
+                                 "book": 0.23, "avg": 0.21},
+                  "forge_4to3": {"scoop": 0.42, "shoe": 0.23, "book": 0.42, "avg": 0.36},
+                  "forge_6to1": {"book": 0.52, "avg": 0.52}},
+}
+# LeRobot's diffusion, sized for a CPU (a 1.5 s step at batch 64 on 2 cores; LeRobot's defaults, a
+# 264M-parameter U-Net, take ~18 s): no history as forge's cpu preset, the inputs every method gets
+# (image, observation.state, observation.environment_state: it reads no other observation feature),
+# ResNet18 from scratch (offline) with group norm, U-Net (128, 256, 512), DDIM with 10 steps; random
+# crops of 7/8 of the image side in training (112 of 128 px; centre crops in evaluation), as DP does.
+DP_FLAGS = {
+    "cpu": ["--policy.type=diffusion", "--policy.n_obs_steps=1", "--policy.horizon=16", "--policy.n_action_steps=8",
+            "--policy.down_dims=[128,256,512]", "--policy.vision_backbone=resnet18",
+            "--policy.pretrained_backbone_weights=null", "--policy.use_group_norm=true",
+            "--policy.noise_scheduler_type=DDIM", "--policy.num_inference_steps=10"],
+    "paper": ["--policy.type=diffusion", "--policy.n_obs_steps=2", "--policy.horizon=16", "--policy.n_action_steps=8",
+              "--policy.pretrained_backbone_weights=null", "--policy.use_group_norm=true",
+              "--policy.noise_scheduler_type=DDIM", "--policy.num_inference_steps=10"],
+}
+
+
+class BenchmarkError(RuntimeError):
+    """A bad input or a failed run; the message says what to do."""
+
+
+@dataclass
+class Run:
+    """One lerobot-train run."""
+    name: str
+    data: str  # "full", "seen", or a split under OUT/data
+    flags: list[str]
+    needs: list[str] = field(default_factory=list)  # runs whose checkpoints it reads
+
+
+@dataclass
+class Method:
+    """A row of a table: a trained run, evaluated on `tools`."""
+    name: str
+    run: str
+    tools: list[str]
+    env_flags: list[str] = field(default_factory=list)
+
+
+def methods(out: Path) -> dict[str, Method]:
+    others = [t for t in TOOLS if t != "hammer"]
+    return {
+        "forge": Method("forge", "forge", UNSEEN), "forge_xt": Method("forge_xt", "forge_xt", UNSEEN),
+        "fm": Method("fm", "fm", UNSEEN), "dp": Method("dp", "dp", UNSEEN), "atm": Method("atm", "atm", UNSEEN),
+        "fm_affordance": Method("fm_affordance", "fm_affordance", UNSEEN),
+        "fm_keypoints": Method("fm_keypoints", "fm_keypoints", UNSEEN, ["--env.oracle_keypoints=true"]),
+        "forge_1to6": Method("forge_1to6", "forge_1to6", others),
+        "forge_4to3": Method("forge_4to3", "forge", UNSEEN),
+        "forge_6to1": Method("forge_6to1", "forge_6to1", ["book"]),
+    }
+
+
+def runs(out: Path, preset: str) -> dict[str, Run]:
+    from lerobot_forge.presets import train_flags
+
+    def forge(stage: str) -> list[str]:
+        own = [f for f in train_flags(preset, stage) if not f.startswith(("--steps", "--policy.scheduler_decay_steps",
+                                                                            "--batch_size"))]
+        return ["--policy.type=forge", f"--policy.stage={stage}", *own]
+
+    def stage1(name: str) -> str:
+        return f"--policy.keypoint_model_path={out / 'runs' / name / 'checkpoints' / 'last' / 'pretrained_model'}"
+
+    s2 = forge("actions")
+    return {
+        "stage1": Run("stage1", "full", forge("keypoints")),
+        "stage1_atm": Run("stage1_atm", "full", [*forge("keypoints"), "--policy.variant=atm"]),
+        "forge": Run("forge", "seen", [*s2, stage1("stage1")], ["stage1"]),
+        "forge_xt": Run("forge_xt", "seen", [*s2, stage1("stage1"), "--policy.condition_current_keypoints=true"],
+                        ["stage1"]),
+        "fm": Run("fm", "seen", [*s2, "--policy.variant=fm"]),
+        "dp": Run("dp", "seen", DP_FLAGS[preset]),
+        "atm": Run("atm", "seen", [*s2, "--policy.variant=atm", stage1("stage1_atm")], ["stage1_atm"]),
+        "fm_affordance": Run("fm_affordance", "seen", [*s2, "--policy.variant=fm_affordance",
+                                                       f"--policy.affordance_dir={out / 'affordance'}"]),
+        "fm_keypoints": Run("fm_keypoints", "seen", [*s2, "--policy.variant=gt_keypoints"]),
+        "forge_1to6": Run("forge_1to6", "hammer", [*s2, stage1("stage1")], ["stage1"]),
+        "forge_6to1": Run("forge_6to1", "all_but_book", [*s2, stage1("stage1")], ["stage1"]),
+    }
+
+
+# ---------------------------------------------------------------------- datasets
+def dataset_of(name: str, args) -> tuple[str, Path]:
+    """(repo_id, root) of a training set."""
+    from forge_datasets.build_sim import split_root
+
+    if name == "full":
+        return args.repo_id, args.dataset
+    if name == "seen":
+        return f"{args.repo_id}_seen", split_root(args.dataset, "seen")
+    return f"{args.repo_id}_{name}", args.out / "data" / name
+
+
+DIVERSITY_SPLITS = {"hammer": ["hammer"], "all_but_book": [t for t in TOOLS if t != "book"]}
+
+
+def make_split(name: str, args) -> None:
+    """OUT/data/NAME: the episodes of DIVERSITY_SPLITS[name]'s tools, by LeRobot's split_dataset (own stats)."""
+    from lerobot.datasets.dataset_tools import split_dataset
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    _, root = dataset_of(name, args)
+    if (root / "meta" / "info.json").exists():
+        return
+    splits = json.loads((args.dataset / "meta" / "toolhit_splits.json").read_text())["episode_ranges_per_tool"]
+    present = [t for t in DIVERSITY_SPLITS[name] if t in splits]  # all of them in a full build
+    if not present:
+        raise BenchmarkError(f"--dataset {args.dataset} has no {DIVERSITY_SPLITS[name]} episodes; build all 7 tools "
+                             "(forge-build-sim --tools all)")
+    episodes = [i for t in present for i in range(*splits[t])]
+    scratch = args.out / "data" / f"{name}.tmp"
+    if scratch.exists():
+        shutil.rmtree(scratch)
+    split_dataset(LeRobotDataset(args.repo_id, root=args.dataset), {name: episodes}, output_dir=scratch)
+    root.parent.mkdir(parents=True, exist_ok=True)
+    (scratch / name).rename(root)
+    shutil.rmtree(scratch)
+
+
+def check_dataset(args) -> None:
+    from forge_datasets.build_sim import split_root
+
+    for d in (args.dataset, split_root(args.dataset, "seen")):
+        if not (d / "meta" / "info.json").exists():
+            raise BenchmarkError(f"{d} is not a LeRobotDataset; build it with forge-build-sim --tools all "
+                                 f"--settings 1,2,3 --root {args.dataset}")
+    info = json.loads((args.dataset / "meta" / "info.json").read_text())
+    needed = ["observation.keypoints", "observation.keypoints_future", "observation.environment_state"]
+    missing = [k for k in needed if k not in info["features"]]
+    if missing:
+        raise BenchmarkError(f"--dataset {args.dataset} lacks {missing}: rebuild it with this forge-build-sim")
+    splits = args.dataset / "meta" / "toolhit_splits.json"
+    if not splits.exists():
+        raise BenchmarkError(f"--dataset {args.dataset} has no meta/toolhit_splits.json: pass a forge-build-sim --root")
+
+
+# ---------------------------------------------------------------------- training
+def last_step(run_dir: Path) -> int:
+    f = run_dir / "checkpoints" / "last" / "training_state" / "training_step.json"
+    return json.loads(f.read_text())["step"] if f.exists() else 0
+
+
+def log_speed(log: Path) -> dict:
+    """Mean update and data-loading seconds per step from lerobot-train's own log lines."""
+    updt, data = [], []
+    if log.exists():
+        for m in re.finditer(r"updt_s:([0-9.]+) data_s:([0-9.]+)", log.read_text(errors="replace")):
+            updt.append(float(m.group(1)))
+            data.append(float(m.group(2)))
+    return {"updt_s": sum(updt) / len(updt) if updt else None, "data_s": sum(data) / len(data) if data else None,
+            "log_lines": len(updt)}
+
+
+def train(run: Run, args) -> None:
+    run_dir, log = args.out / "runs" / run.name, args.out / "logs" / f"{run.name}.log"
+    done = last_step(run_dir)
+    if done >= args.steps:
+        return
+    for need in run.needs:
+        if last_step(args.out / "runs" / need) < args.steps:
+            raise BenchmarkError(f"run {run.name} needs {need}, which is not finished")
+    if run.data not in ("full", "seen"):
+        make_split(run.data, args)
+    if run.name == "fm_affordance" and not (args.out / "affordance" / "index.json").exists():
+        from forge_datasets.affordance import write_affordance_dir
+
+        write_affordance_dir(args.out / "affordance")
+    log.parent.mkdir(parents=True, exist_ok=True)
+    if done > 0:
+        print(f"  {run.name}: resuming at step {done}/{args.steps} (log {log})", flush=True)
+        cmd = [str(BIN / "lerobot-train"), "--resume=true",
+               f"--config_path={run_dir / 'checkpoints' / 'last' / 'pretrained_model' / 'train_config.json'}"]
+    else:
+        if run_dir.exists():
+            shutil.rmtree(run_dir)  # killed before its first checkpoint: nothing to keep
+        print(f"  {run.name}: training {args.steps} steps (log {log})", flush=True)
+        repo_id, root = dataset_of(run.data, args)
+        decay = [f"--policy.scheduler_decay_steps={args.steps}"] if "--policy.type=forge" in run.flags else []
+        if "--policy.type=diffusion" in run.flags:
+            info = json.loads((root / "meta" / "info.json").read_text())
+            side = min(info["features"]["observation.images.agentview"]["shape"][:2])
+            crop = int(round(side * 7 / 8))
+            decay.append(f"--policy.crop_shape=[{crop},{crop}]")
+        cmd = [str(BIN / "lerobot-train"), f"--dataset.repo_id={repo_id}", f"--dataset.root={root}", *run.flags,
+               *decay, f"--steps={args.steps}", f"--batch_size={args.batch_size}",
+               f"--save_freq={min(args.save_freq, args.steps)}", f"--log_freq={args.log_freq}",
+               f"--policy.device={args.device}", "--policy.push_to_hub=false", "--wandb.enable=false",
+               f"--num_workers={args.num_workers}", f"--seed={args.train_seed}", f"--output_dir={run_dir}"]
+    t = time.time()
+    with open(log, "a") as f:
+        f.write(f"\n$ {' '.join(cmd)}\n")
+        f.flush()
+        rc = subprocess.run(cmd, stdout=f, stderr=subprocess.STDOUT, cwd=REPO).returncode
+    if rc != 0 or last_step(run_dir) < args.steps:
+        raise BenchmarkError(f"lerobot-train for {run.name} failed (exit {rc}); see the end of {log}; rerun the same "
+                             "command to continue from its last checkpoint")
+    wall = run_dir / "benchmark_wall_s.json"
+    prev = json.loads(wall.read_text())["wall_s"] if wall.exists() else 0.0
+    wall.write_text(json.dumps({"wall_s": prev + time.time() - t}))
+    print(f"  {run.name}: trained in {time.time() - t:.0f} s", flush=True)
+
+
+# ---------------------------------------------------------------------- evaluation
+def eval_dir(method: Method, tool: str, args) -> Path:
+    tag = method.run + ("_oracle" if method.env_flags else "")
+    return args.out / "eval" / tag / tool
+
+
+def evaluate(method: Method, tool: str, args) -> Path:
+    out = eval_dir(method, tool, args)
+    info = out / "eval_info.json"
+    if info.exists():
+        return info
+    if out.exists():
+        shutil.rmtree(out)  # a killed evaluation: redo it
+    model = args.out / "runs" / method.run / "checkpoints" / "last" / "pretrained_model"
+    log = args.out / "logs" / f"eval_{out.parent.name}_{tool}.log"
+    n = args.episodes_per_setting
+    shape = json.loads((model / "config.json").read_text())["input_features"]["observation.images.agentview"]["shape"]
+    size = [f"--env.observation_height={shape[1]}", f"--env.observation_width={shape[2]}"]  # as trained
+    cmd = [str(BIN / "lerobot-eval"), f"--policy.path={model}", f"--policy.device={args.device}", "--env.type=toolhit",
+           *size,
+           f"--env.tools=[{tool}]", f"--env.settings=[{','.join(map(str, args.eval_settings))}]", *method.env_flags,
+           f"--eval.n_episodes={n}", f"--eval.batch_size={min(args.eval_batch, n)}", "--eval.use_async_envs=false",
+           f"--seed={args.eval_seed}", f"--output_dir={out}"]
+    t = time.time()
+    with open(log, "w") as f:
+        f.write(f"$ {' '.join(cmd)}\n")
+        f.flush()
+        rc = subprocess.run(cmd, stdout=f, stderr=subprocess.STDOUT, cwd=REPO).returncode
+    if rc != 0 or not info.exists():
+        raise BenchmarkError(f"lerobot-eval of {method.name} on {tool} failed (exit {rc}); see the end of {log}")
+    print(f"  {method.name}: evaluated on {tool} in {time.time() - t:.0f} s", flush=True)
+    return info
+
+
+def cells(info_file: Path, tool: str) -> list[dict]:
+    info = json.loads(info_file.read_text())
+    out = []
+    for task in info["per_task"]:
+        succ = [bool(x) for x in task["metrics"]["successes"]]
+        out.append({"tool": task["task_group"], "setting": int(task["task_id"]), "n": len(succ), "successes": sum(succ)})
+    if {c["tool"] for c in out} != {tool}:
+        raise BenchmarkError(f"{info_file} holds another tool than {tool}; delete {info_file.parent} and rerun")
+    return sorted(out, key=lambda c: c["setting"])
+
+
+# ---------------------------------------------------------------------- tables
+def summarise(results: list[dict]) -> dict:
+    per_tool = {}
+    for t in dict.fromkeys(c["tool"] for c in results):
+        mine = [c for c in results if c["tool"] == t]
+        per_tool[t] = rate(sum(c["successes"] for c in mine), sum(c["n"] for c in mine))
+    return {"results": results, "per_tool": per_tool,
+            "overall": rate(sum(c["successes"] for c in results), sum(c["n"] for c in results))}
+
+
+def compare(a: dict, b: dict, tools: list[str] | None = None) -> dict:
+    """a better than b? one-sided two-proportion z-test on the tools both were tested on (or `tools`)."""
+    common = tools or [t for t in a["per_tool"] if t in b["per_tool"]]
+    ka, na = sum(a["per_tool"][t]["successes"] for t in common), sum(a["per_tool"][t]["n"] for t in common)
+    kb, nb = sum(b["per_tool"][t]["successes"] for t in common), sum(b["per_tool"][t]["n"] for t in common)
+    return {"tools": common, "a": fmt(ka, na), "b": fmt(kb, nb), "p_a_gt_b": one_sided_p(ka, na, kb, nb),
+            "p_b_gt_a": one_sided_p(kb, nb, ka, na)}
+
+
+def verdict(tests: list[dict]) -> str:
+    if all(t["p_a_gt_b"] < 0.05 for t in tests):
+        return "held"
+    if any(t["p_b_gt_a"] < 0.05 for t in tests):
+        return "contradicted"
+    return "not held"
+
+
+def hypotheses(table: str, m: dict) -> dict:
+    """The paper's H1-H4 judged on our numbers (one-sided two-proportion z-tests at 0.05)."""
+    out = {}
+
+    def have(*names):
+        return all(n in m for n in names)
+    if table == "main" and have("forge", "fm", "dp"):
+        tests = [compare(m["forge"], m["fm"]), compare(m["forge"], m["dp"])]
+        out["H1"] = {"claim": "functional generalization needs an intermediate representation: FORGE beats the "
+                              "end-to-end FM and DP on unseen tools", "tests": {"forge>fm": tests[0], "forge>dp": tests[1]},
+                     "verdict": verdict(tests)}
+    if table == "main" and have("forge", "atm"):
+        t = compare(m["forge"], m["atm"])
+        out["H3"] = {"claim": "keypoint trajectories must be function-aware: FORGE beats the ATM-style generic tracks",
+                     "tests": {"forge>atm": t}, "verdict": verdict([t])}
+    if table == "main" and have("forge", "forge_xt"):
+        t = compare(m["forge_xt"], m["forge"])
+        out["current_keypoints"] = {"claim": "System 1 on [x_t, plan] beats the plan alone (not a paper hypothesis: "
+                                             "decides the default)", "tests": {"forge_xt>forge": t},
+                                    "verdict": verdict([t])}
+    if table == "representation" and have("fm", "fm_affordance", "fm_keypoints"):
+        tests = [compare(m["fm_keypoints"], m["fm_affordance"]), compare(m["fm_keypoints"], m["fm"])]
+        out["H2"] = {"claim": "keypoint trajectories are the best condition: FM + keypoints beats FM + affordance "
+                              "image and FM", "tests": {"fm_keypoints>fm_affordance": tests[0], "fm_keypoints>fm": tests[1]},
+                     "verdict": verdict(tests)}
+    if table == "diversity" and have("forge_1to6", "forge_4to3", "forge_6to1"):
+        tests = [compare(m["forge_4to3"], m["forge_1to6"], UNSEEN), compare(m["forge_6to1"], m["forge_4to3"], ["book"])]
+        out["H4"] = {"claim": "success grows with action-labelled tool diversity (compared on the tools both are "
+                              "tested on: 4-to-3 vs 1-to-6 on scoop, shoe, book; 6-to-1 vs 4-to-3 on book)",
+                     "tests": {"4to3>1to6": tests[0], "6to1>4to3": tests[1]}, "verdict": verdict(tests)}
+    return out
+
+
+def build_table(table: str, names: list[str], args, evaluated: dict[str, dict]) -> dict:
+    ms = {n: evaluated[n] for n in names if n in evaluated}
+    speed = {}
+    for r in sorted({methods(args.out)[n].run for n in names} | ({"stage1", "stage1_atm"} if table == "main" else set())):
+        run_dir = args.out / "runs" / r
+        if (run_dir / "benchmark_wall_s.json").exists():
+            speed[r] = {**log_speed(args.out / "logs" / f"{r}.log"),
+                        "wall_s": json.loads((run_dir / "benchmark_wall_s.json").read_text())["wall_s"]}
+    return {"table": table, "preset": args.preset,
+            "budget": {"steps": args.steps, "batch_size": args.batch_size,
+                       "note": "every method trains --steps at --batch-size; FORGE's and ATM-style's System 2 "
+                               "(stage 1) the same on the action-free data besides"},
+            "episodes_per_setting": args.episodes_per_setting, "eval_seed": args.eval_seed,
+            "methods": ms, "missing": [n for n in names if n not in ms], "paper": PAPER[table],
+            "hypotheses": hypotheses(table, ms), "training": speed}
+
+
+def run_table(table: str, names: list[str], args) -> dict:
+    """Train and evaluate what `table` needs (resumable); returns the table."""
+    all_runs, all_methods = runs(args.out, args.preset), methods(args.out)
+    needed = []
+    for n in names:
+        r = all_runs[all_methods[n].run]
+        for dep in r.needs + [r.name]:
+            if dep not in needed:
+                needed.append(dep)
+    print(f"{table}: runs {', '.join(needed)}; {args.steps} steps x batch {args.batch_size} each", flush=True)
+    for r in needed:
+        train(all_runs[r], args)
+    evaluated = {}
+    for n in names:
+        m = all_methods[n]
+        results = []
+        for tool in m.tools:
+            results += cells(evaluate(m, tool, args), tool)
+        evaluated[n] = summarise(results)
+    return build_table(table, names, args, evaluated)
+
+
+def table_markdown(t: dict) -> str:
+    tools = list(dict.fromkeys(c["tool"] for m in t["methods"].values() for c in m["results"]))
+    head = ["method"] + [f"{tool} S{s}" for tool in tools for s in SETTINGS] + [f"{tool}" for tool in tools] + \
+        ["overall (95 % CI)", "paper"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for name, m in t["methods"].items():
+        by = {(c["tool"], c["setting"]): c for c in m["results"]}
+        row = [LABELS.get(name, name)]
+        row += [f"{by[(tool, s)]['successes'] / by[(tool, s)]['n']:.2f}" if (tool, s) in by else "--"
+                for tool in tools for s in SETTINGS]
+        row += [f"{m['per_tool'][tool]['rate']:.2f}" if tool in m["per_tool"] else "--" for tool in tools]
+        o = m["overall"]
+        row.append(fmt(o["successes"], o["n"]))
+        row.append(f"{t['paper'][name]['avg']:.2f}" if name in t["paper"] else "--")
+        lines.append("| " + " | ".join(row) + " |")
+    if t["table"] == "representation":
+        lines.append("| FM + human video prompts | " + " | ".join(["--"] * (len(head) - 3)) +
+                     " | not reproducible: no human videos | 0.19 |")
+    return "\n".join(lines)
+
+
+def print_table(t: dict) -> None:
+    print(f"\n{t['table']} ({t['preset']} preset, {t['budget']['steps']} steps x batch {t['budget']['batch_size']}, "
+          f"{t['episodes_per_setting']} episodes per tool x setting)")
+    print(table_markdown(t))
+    for h, v in t["hypotheses"].items():
+        print(f"{h}: {v['verdict']} ({'; '.join(f'{k}: {x['a']} vs {x['b']}, p={x['p_a_gt_b']:.3f}' for k, x in v['tests'].items())})")
+    if t["missing"]:
+        print(f"not run: {', '.join(t['missing'])}")
+
+
+# ---------------------------------------------------------------------- CLI
+def parse_args(argv=None):
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--dataset", type=Path, required=True, help="forge-build-sim --root (DIR_seen beside it)")
+    p.add_argument("--repo-id", default=None, help="the build's --repo-id (default: read from DIR/meta)")
+    p.add_argument("--out", type=Path, required=True, help="runs, evaluations and logs (outside the repo)")
+    p.add_argument("--table", default="main", choices=["main", "representation", "diversity", "all"])
+    p.add_argument("--preset", default="cpu", choices=["cpu", "paper"])
+    p.add_argument("--methods", default=None, help="comma list: only these rows (default: the table's)")
+    p.add_argument("--episodes-per-setting", type=int, default=30)
+    p.add_argument("--steps", type=int, default=None, help="every run's steps (default: the preset's stage-2 steps)")
+    p.add_argument("--batch-size", type=int, default=64)
+    p.add_argument("--save-freq", type=int, default=250, help="checkpoint every N steps (a kill loses < N steps)")
+    p.add_argument("--log-freq", type=int, default=50)
+    p.add_argument("--num-workers", type=int, default=1, help="lerobot-train loader workers")
+    p.add_argument("--device", default="cpu")
+    p.add_argument("--train-seed", type=int, default=1000)
+    p.add_argument("--eval-seed", type=int, default=1000, help="lerobot-eval --seed (builder seeds are >= 100000)")
+    p.add_argument("--eval-batch", type=int, default=10, help="lerobot-eval --eval.batch_size")
+    p.add_argument("--eval-settings", default="1,2,3", help="settings evaluated (all three for results)")
+    p.add_argument("--results-dir", type=Path, default=REPO / "benchmarks" / "results")
+    p.add_argument("--docs", type=Path, default=REPO / "docs" / "benchmark.md")
+    p.add_argument("--figure", type=Path, default=REPO / "docs" / "figures" / "benchmark.png")
+    args = p.parse_args(argv)
+    from lerobot_forge.presets import PRESETS
+
+    try:
+        args.eval_settings = sorted({int(x) for x in args.eval_settings.split(",") if x.strip()})
+    except ValueError:
+        p.error(f"--eval-settings {args.eval_settings!r}: a comma list of settings 1, 2, 3")
+    if not args.eval_settings or any(s not in SETTINGS for s in args.eval_settings):
+        p.error(f"--eval-settings: choose from {SETTINGS}")
+    args.steps = args.steps if args.steps is not None else int(PRESETS[args.preset]["steps.actions"])
+    for name in ("steps", "batch_size", "episodes_per_setting", "save_freq", "log_freq", "eval_batch"):
+        if getattr(args, name) < 1:
+            p.error(f"--{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")
+    if args.num_workers < 0:
+        p.error(f"--num-workers must be >= 0, got {args.num_workers}")
+    tables = list(TABLES) if args.table == "all" else [args.table]
+    wanted = {t: TABLES[t] for t in tables}
+    if args.methods:
+        chosen = [m.strip() for m in args.methods.split(",") if m.strip()]
+        valid = sorted({m for t in tables for m in TABLES[t]})
+        bad = [m for m in chosen if m not in valid]
+        if bad or not chosen:
+            p.error(f"--methods: {bad or chosen} not in --table {args.table}; choose from {','.join(valid)}")
+        if len(set(chosen)) < len(chosen):
+            p.error("--methods names a method twice")
+        wanted = {t: [m for m in ms if m in chosen] for t, ms in wanted.items()}
+        wanted = {t: ms for t, ms in wanted.items() if ms}
+    args.wanted = wanted
+    return args
+
+
+def main(argv: list[str] | None = None) -> None:
+    args = parse_args(argv)
+    try:
+        check_dataset(args)
+        if args.repo_id is None:
+            splits = json.loads((args.dataset / "meta" / "toolhit_splits.json").read_text())
+            seen = splits.get("split_datasets", {}).get("seen", {}).get("repo_id")
+            args.repo_id = seen.removesuffix("_seen") if seen else f"local/{args.dataset.name}"
+        args.out.mkdir(parents=True, exist_ok=True)
+        for table, names in args.wanted.items():
+            t = run_table(table, names, args)
+            args.results_dir.mkdir(parents=True, exist_ok=True)
+            path = args.results_dir / f"benchmark_{table}.json"
+            if path.exists() and set(names) != set(TABLES[table]):  # a subset of rows: keep the others
+                old = json.loads(path.read_text())
+                if old.get("budget", {}).get("steps") == args.steps and old.get("preset") == args.preset:
+                    t["methods"] = {**{k: v for k, v in old["methods"].items() if k not in t["methods"]},
+                                    **t["methods"]}
+                    t["missing"] = [n for n in TABLES[table] if n not in t["methods"]]
+                    t["hypotheses"] = hypotheses(table, t["methods"])
+            path.write_text(json.dumps(t, indent=1))
+            print_table(t)
+            print(f"wrote {path}")
+        from .benchmark_report import write_report
+
+        write_report(args.results_dir, args.docs, args.figure)
+        print(f"wrote {args.docs} and {args.figure}")
+    except BenchmarkError as e:
+        sys.exit(f"error: {e}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,170 @@
+"""docs/benchmark.md and docs/figures/benchmark.png from benchmarks/results/benchmark_*.json.
+
+Written by `forge-benchmark` after every table (and by `python -m lerobot_policy_forge.benchmark_report`):
+nothing on the page is typed by hand but the prose; every number comes from the JSON files.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from .benchmark import LABELS, TABLES, table_markdown
+
+TITLES = {"main": "Table 1: unseen-tool success, 4-to-3 (hammer, tobject, pickaxe, mustard -> scoop, shoe, book)",
+          "representation": "Table 2: the condition of the execution policy (FM + ...), unseen tools",
+          "diversity": "Table 3: action-labelled tool diversity (stage 2 on 1, 4 or 6 tools)"}
+
+INTRO = """# Benchmark: the paper's three tables on ToolHit
+
+```bash
+forge-benchmark --dataset data/toolhit --out outputs/benchmark --table all --steps 1500
+```
+
+drives LeRobot's own `lerobot-train` and `lerobot-eval` (no forked loops) for every row of the
+paper's Tables 1-3 on ToolHit-v0 (strict scoring, docs/env.md), then writes
+`benchmarks/results/benchmark_{main,representation,diversity}.json`, this page and
+`docs/figures/benchmark.png`. `--dataset` is a `forge-build-sim --tools all --settings 1,2,3
+--episodes 30` root (630 demonstrations; `DIR_seen` beside it holds the 4 seen tools' 360).
+Every run has its own LeRobot `output_dir` under `--out/runs/`; a finished run is skipped, a killed
+one continues with `--resume=true` from its last checkpoint (`--save-freq`, 250 steps: a few
+minutes), a killed evaluation is redone for that tool only, and rerunning a finished benchmark only
+rewrites the tables. Options: `--table main|representation|diversity|all`, `--methods` (a subset
+of rows), `--preset cpu|paper`, `--steps`, `--batch-size`, `--episodes-per-setting` (30, as the
+paper), `--eval-seed` (1000; the builder's seeds are >= 100000, so evaluation never replays a
+training episode), `--device`.
+
+## The methods
+
+All get the same inputs as FORGE, as the paper states (Sec. 4.1): the camera image, the 23-D
+`observation.state` and the initial hitting and target points (`observation.environment_state`);
+all train for the same `--steps` at the same `--batch-size` on the same episodes.
+
+| key | what it is |
+|---|---|
+| `forge` | FORGE: System 2 (`--policy.stage=keypoints`) on all 7 tools' action-free keypoints (run `stage1`), frozen; System 1 on the 4 seen tools conditioned on System 2's plan X^_{t+1:t+8} (perturbed 1-5 px, p = 0.5) |
+| `forge_xt` | the same, System 1 conditioned on [x_t, X^_{t+1:t+8}] (`--policy.condition_current_keypoints=true`): the observed keypoints of the current step before the plan, Eq. 5's X_{t:t+H} |
+| `fm` | `--policy.variant=fm`: System 1's network end to end, conditioned on the initial hitting and target points |
+| `dp` | LeRobot's own `diffusion`, CPU-sized: no history, ResNet18 from scratch with group norm, U-Net (128, 256, 512), horizon 16 / 8 actions, DDIM 10 steps (the `cpu` entry of `DP_FLAGS` in `lerobot_policy_forge/benchmark.py`) |
+| `atm` | ATM-style (`--policy.variant=atm`): a track predictor (run `stage1_atm`) trained on the same action-free data to predict the future tracks of the 5 tool points only, from the image and those points; System 1 conditioned on the predicted tracks and the initial hitting and target points |
+| `fm_affordance` | `fm` plus the tool's affordance image (side view, hitting region red, grasp green; `python -m forge_datasets.affordance`) through its own image encoder, a time-invariant condition (Appx. A) |
+| `fm_keypoints` | System 1 conditioned on pre-extracted keypoint trajectories (`--policy.variant=gt_keypoints`): in training the demonstration's own future keypoints, in evaluation those of an MPPI demonstration planned from the same test seed, indexed by time (`--env.oracle_keypoints=true`) |
+| `forge_1to6`, `forge_6to1` | FORGE with System 1 on the hammer only (tested on the other 6) or on all but the book (tested on the book); the same System 2 (`stage1`) |
+
+**How `atm` departs from ATM** (Wen et al. 2023): ATM's track transformer is pretrained on
+LIBERO-90 videos with CoTracker tracks of a random grid of 32 points and conditioned on language;
+ours is FORGE's own flow-matching System 2 network trained on ToolHit's action-free data (all 7
+tools), and its points are the 5 tool points (tool mask + farthest-point sampling), none of which is
+the hitting or the target point. It keeps what the paper's comparison tests: keypoint tracks that
+carry no functional meaning, against FORGE's hitting and target points. Its System 1 is told the
+initial hitting and target points as every baseline is.
+
+**Departures from the paper.** The CPU preset (`--preset cpu`: history 1, a small conv encoder,
+4M parameters) and a budget of a few thousand steps instead of 240k + 120k at ResNet18 width, so
+the absolute rates are not the paper's. The affordance images are drawn from the tools' geometry,
+not hand-annotated photographs, and show the whole strikable boundary (each episode's designated
+point is the `environment_state` every method gets). Human video prompts cannot be reproduced (no
+human videos). The oracle keypoints of `fm_keypoints` are an MPPI demonstration's from the test
+seed (the paper's "pre-extracted" trajectories); a policy that drifts from it keeps being told it.
+Stage 2 reuses each frame's System 2 plan `--policy.plan_cache_reuse` (3) times (docs/policy.md).
+
+**Hypotheses.** Each is judged on our numbers by one-sided two-proportion z-tests at 0.05:
+*held* when every comparison it needs is significant in the paper's direction, *contradicted* when
+one is significant the other way, *not held* otherwise.
+"""
+
+
+def write_report(results_dir: Path, docs: Path, figure: Path) -> None:
+    tables = {}
+    for name in TABLES:
+        f = Path(results_dir) / f"benchmark_{name}.json"
+        if f.exists():
+            tables[name] = json.loads(f.read_text())
+    parts = [INTRO]
+    for name in TABLES:
+        parts.append(f"## {TITLES[name]}\n")
+        t = tables.get(name)
+        if t is None or not t["methods"]:
+            parts.append(f"Not run yet: `forge-benchmark --table {name}`.\n")
+            continue
+        parts.append(f"`forge-benchmark --table {name}`, {t['preset']} preset, {t['budget']['steps']} steps x batch "
+                     f"{t['budget']['batch_size']} per run, {t['episodes_per_setting']} rollouts per tool x setting "
+                     f"from seed {t['eval_seed']}; success rates, overall with its 95 % Wilson interval; `paper` is "
+                     f"the paper's average.\n")
+        parts.append(table_markdown(t) + "\n")
+        if t["missing"]:
+            parts.append(f"Rows not run yet: {', '.join(LABELS.get(m, m) for m in t['missing'])}.\n")
+        for h, v in t["hypotheses"].items():
+            tests = "; ".join(f"{k}: {x['a']} vs {x['b']} (p = {x['p_a_gt_b']:.3f})" for k, x in v["tests"].items())
+            parts.append(f"- **{h}** ({v['claim']}): **{v['verdict']}**. {tests}.")
+        if t["hypotheses"]:
+            parts.append("")
+        if t.get("training"):
+            parts.append("Training, from lerobot-train's logs (mean seconds per step: update, data loading; wall "
+                         "clock of the whole run):\n")
+            parts.append("| run | updt_s | data_s | wall |\n|---|---|---|---|")
+            for r, s in t["training"].items():
+                u = f"{s['updt_s']:.3f}" if s.get("updt_s") is not None else "--"
+                d = f"{s['data_s']:.3f}" if s.get("data_s") is not None else "--"
+                parts.append(f"| {r} | {u} | {d} | {s['wall_s'] / 60:.1f} min |")
+            parts.append("")
+    parts.append("![success rates with 95 % intervals](figures/benchmark.png)\n")
+    Path(docs).parent.mkdir(parents=True, exist_ok=True)
+    Path(docs).write_text("\n".join(parts))
+    chart(tables, figure)
+
+
+def chart(tables: dict, figure: Path) -> None:
+    """Bars of overall success with 95 % Wilson intervals, one panel per table, the paper's average as a tick."""
+    import cv2
+
+    panels = [(n, t) for n, t in tables.items() if t["methods"]]
+    w_bar, gap, h, top, bottom, left = 46, 18, 300, 40, 110, 50
+    widths = [len(t["methods"]) * (w_bar + gap) + gap for _, t in panels] or [200]
+    img = np.full((h + top + bottom, left + sum(widths) + 20 * len(widths), 3), 255, np.uint8)
+    font = cv2.FONT_HERSHEY_SIMPLEX
+
+    def y_of(rate: float) -> int:
+        return int(top + h * (1 - rate))
+    for r in np.arange(0, 1.01, 0.2):
+        cv2.line(img, (left - 5, y_of(r)), (img.shape[1] - 10, y_of(r)), (225, 225, 225), 1)
+        cv2.putText(img, f"{r:.1f}", (5, y_of(r) + 4), font, 0.4, (80, 80, 80), 1, cv2.LINE_AA)
+    x0 = left
+    for (name, t), width in zip(panels, widths, strict=True):
+        cv2.putText(img, name, (x0 + 4, 20), font, 0.5, (0, 0, 0), 1, cv2.LINE_AA)
+        for i, (m, res) in enumerate(t["methods"].items()):
+            x = x0 + gap + i * (w_bar + gap)
+            o = res["overall"]
+            cv2.rectangle(img, (x, y_of(o["rate"])), (x + w_bar, y_of(0)), (200, 140, 60), -1)
+            lo, hi = o["ci95"]
+            cx = x + w_bar // 2
+            cv2.line(img, (cx, y_of(lo)), (cx, y_of(hi)), (0, 0, 0), 2)
+            for yy in (y_of(lo), y_of(hi)):
+                cv2.line(img, (cx - 6, yy), (cx + 6, yy), (0, 0, 0), 2)
+            if m in t["paper"]:
+                yp = y_of(t["paper"][m]["avg"])
+                cv2.line(img, (x - 3, yp), (x + w_bar + 3, yp), (30, 30, 220), 2)
+            cv2.putText(img, f"{o['rate']:.2f}", (x + 4, y_of(o["rate"]) - 6), font, 0.4, (0, 0, 0), 1, cv2.LINE_AA)
+            label = m.replace("forge_", "f_").replace("fm_", "fm+")
+            (tw, _), _ = cv2.getTextSize(label, font, 0.4, 1)
+            cv2.putText(img, label, (cx - tw // 2, y_of(0) + 18), font, 0.4, (0, 0, 0), 1, cv2.LINE_AA)
+        x0 += width + 20
+    cv2.putText(img, "bars: our overall success, black: 95 % Wilson interval, red tick: the paper", (left, h + top + 60),
+                font, 0.45, (0, 0, 0), 1, cv2.LINE_AA)
+    Path(figure).parent.mkdir(parents=True, exist_ok=True)
+    cv2.imwrite(str(figure), img)  # colours above are BGR, OpenCV's order
+
+
+if __name__ == "__main__":
+    import argparse
+
+    root = Path(__file__).resolve().parents[1]
+    p = argparse.ArgumentParser(description=__doc__)
+    p.add_argument("--results-dir", type=Path, default=root / "benchmarks" / "results")
+    p.add_argument("--docs", type=Path, default=root / "docs" / "benchmark.md")
+    p.add_argument("--figure", type=Path, default=root / "docs" / "figures" / "benchmark.png")
+    a = p.parse_args()
+    write_report(a.results_dir, a.docs, a.figure)
+    print(f"wrote {a.docs} and {a.figure}")

@@ -1,0 +1,151 @@
+"""forge-benchmark: every method of the three tables through lerobot-train and lerobot-eval on tiny
+data, resuming after a kill, the statistics, the oracle keypoints."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from lerobot_policy_forge.benchmark import TABLES
+from lerobot_policy_forge.stats import one_sided_p, wilson
+
+BIN = Path(sys.executable).parent
+
+
+def test_wilson_interval_matches_the_literature():
+    # Newcombe (1998), Stat. Med. 17:857, Table I, method 3 (Wilson score, no continuity correction)
+    for (k, n), (lo, hi) in {(81, 263): (0.2553, 0.3662), (15, 148): (0.0624, 0.1605), (0, 20): (0.0, 0.1611),
+                             (1, 29): (0.0061, 0.1718)}.items():
+        got = wilson(k, n)
+        assert abs(got[0] - lo) < 1e-4 and abs(got[1] - hi) < 1e-4, (k, n, got)
+    assert wilson(0, 0) == (0.0, 1.0)
+
+
+def test_one_sided_test():
+    assert one_sided_p(20, 30, 5, 30) < 0.001 and one_sided_p(5, 30, 20, 30) > 0.999
+    assert abs(one_sided_p(12, 40, 9, 35) + one_sided_p(9, 35, 12, 40) - 1) < 1e-12
+    assert one_sided_p(0, 30, 0, 30) == 1.0
+
+
+@pytest.fixture(scope="module")
+def two_tools(tmp_path_factory):
+    """forge-build-sim of one hammer (seen) and one book (unseen) episode, 32 x 32."""
+    root = tmp_path_factory.mktemp("bench") / "toolhit"
+    subprocess.run([str(BIN / "forge-build-sim"), "--tools", "hammer,book", "--settings", "1", "--episodes", "1",
+                    "--root", str(root), "--repo-id", "local/bench", "--image-size", "32"],
+                   check=True, capture_output=True, timeout=600)
+    return root
+
+
+def bench(root, out, *extra, timeout=1800):
+    cmd = [str(BIN / "forge-benchmark"), "--dataset", str(root), "--out", str(out / "work"), "--steps", "2",
+           "--batch-size", "4", "--episodes-per-setting", "1", "--eval-settings", "1", "--save-freq", "1",
+           "--num-workers", "0", "--results-dir", str(out / "results"), "--docs", str(out / "benchmark.md"),
+           "--figure", str(out / "benchmark.png"), *extra]
+    env = {**os.environ, "HF_HUB_OFFLINE": "1"}
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=env)
+
+
+@pytest.mark.slow
+def test_every_method_trains_and_evaluates_then_a_rerun_only_prints(two_tools, tmp_path):
+    proc = bench(two_tools, tmp_path, "--table", "all")
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    for table, names in TABLES.items():
+        t = json.loads((tmp_path / "results" / f"benchmark_{table}.json").read_text())
+        assert set(t["methods"]) == set(names) and not t["missing"]
+        assert t["budget"] == {**t["budget"], "steps": 2, "batch_size": 4}
+        for m in t["methods"].values():
+            assert all(c["n"] == 1 and c["setting"] == 1 for c in m["results"])
+            assert m["overall"]["n"] == len(m["results"]) and len(m["overall"]["ci95"]) == 2
+    div = json.loads((tmp_path / "results" / "benchmark_diversity.json").read_text())["methods"]
+    assert {c["tool"] for c in div["forge_1to6"]["results"]} == {"tobject", "pickaxe", "mustard", "scoop", "shoe", "book"}
+    assert {c["tool"] for c in div["forge_6to1"]["results"]} == {"book"}
+    assert div["forge_4to3"] == json.loads((tmp_path / "results" / "benchmark_main.json").read_text())["methods"]["forge"]
+    # the oracle evaluation ran with its own env flag; DP is LeRobot's own diffusion
+    work = tmp_path / "work"
+    assert "--env.oracle_keypoints=true" in (work / "logs" / "eval_fm_keypoints_oracle_book.log").read_text()
+    dp = json.loads((work / "runs" / "dp" / "checkpoints" / "last" / "pretrained_model" / "config.json").read_text())
+    assert dp["type"] == "diffusion" and set(dp["input_features"]) >= {"observation.state", "observation.environment_state"}
+    page = (tmp_path / "benchmark.md").read_text()
+    assert "Table 1" in page and "human video prompts" in page and (tmp_path / "benchmark.png").stat().st_size > 1000
+    before = {p: p.stat().st_mtime for p in work.rglob("model.safetensors")}
+    again = bench(two_tools, tmp_path, "--table", "all")
+    assert again.returncode == 0, again.stderr[-3000:]
+    assert "training" not in again.stdout and "evaluated" not in again.stdout
+    assert before == {p: p.stat().st_mtime for p in work.rglob("model.safetensors")}
+
+
+@pytest.mark.slow
+def test_a_killed_benchmark_resumes_from_its_checkpoint(two_tools, tmp_path):
+    cmd_extra = ["--table", "main", "--methods", "fm", "--steps", "400", "--save-freq", "5"]
+    args = [str(BIN / "forge-benchmark"), "--dataset", str(two_tools), "--out", str(tmp_path / "work"),
+            "--batch-size", "4", "--episodes-per-setting", "1", "--eval-settings", "1", "--num-workers", "0",
+            "--results-dir", str(tmp_path / "results"), "--docs", str(tmp_path / "b.md"),
+            "--figure", str(tmp_path / "b.png"), *cmd_extra]
+    proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, start_new_session=True,
+                            env={**os.environ, "HF_HUB_OFFLINE": "1"})
+    step_file = tmp_path / "work" / "runs" / "fm" / "checkpoints" / "last" / "training_state" / "training_step.json"
+    deadline = time.time() + 600
+    while not step_file.exists() and time.time() < deadline and proc.poll() is None:
+        time.sleep(0.5)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    killed_at = json.loads(step_file.read_text())["step"]
+    assert 0 < killed_at < 400
+    rerun = subprocess.run(args, capture_output=True, text=True, timeout=1800, env={**os.environ, "HF_HUB_OFFLINE": "1"})
+    assert rerun.returncode == 0, rerun.stdout[-2000:] + rerun.stderr[-2000:]
+    assert f"fm: resuming at step {killed_at}/400" in rerun.stdout
+    assert json.loads(step_file.read_text())["step"] == 400
+    assert json.loads((tmp_path / "results" / "benchmark_main.json").read_text())["methods"]["fm"]["overall"]["n"] == 3
+
+
+def test_bad_flags_are_one_line_errors(tmp_path):
+    for extra, message in [(["--methods", "spoon"], "not in --table main"),
+                           (["--methods", "fm,fm"], "names a method twice"),
+                           (["--steps", "0"], "--steps must be >= 1"),
+                           (["--eval-settings", "4"], "--eval-settings: choose from")]:
+        proc = subprocess.run([str(BIN / "forge-benchmark"), "--dataset", str(tmp_path), "--out", str(tmp_path / "o"),
+                               *extra], capture_output=True, text=True, timeout=120)
+        assert proc.returncode != 0 and message in proc.stderr.strip().splitlines()[-1], proc.stderr
+    proc = subprocess.run([str(BIN / "forge-benchmark"), "--dataset", str(tmp_path / "nothing"), "--out",
+                           str(tmp_path / "o")], capture_output=True, text=True, timeout=120)
+    assert proc.returncode != 0 and proc.stderr.strip().splitlines()[-1].startswith("error: ")
+    assert "forge-build-sim" in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_variants_refuse_missing_inputs_with_one_line_errors():
+    from lerobot_forge.configuration_forge import ForgeConfig
+
+    with pytest.raises(ValueError, match="variant=atm needs the frozen System 2: set --policy.keypoint_model_path"):
+        ForgeConfig(stage="actions", variant="atm")
+    with pytest.raises(ValueError, match="needs the affordance images: set --policy.affordance_dir"):
+        ForgeConfig(stage="actions", variant="fm_affordance")
+
+
+def test_oracle_keypoints_are_the_same_seeds_mppi_demonstration():
+    """--env.oracle_keypoints: step t is told the keypoints at t+1..t+8 of an MPPI demonstration planned
+    from the episode's seed; replaying that demonstration's actions reaches exactly those keypoints."""
+    from forge_datasets.mppi import plan_episode
+    from gym_toolhit import ToolHitEnv
+    from lerobot_policy_forge.env_config import make_toolhit
+
+    env = make_toolhit("book", 1, True, oracle_keypoints=True, obs_type="agent_pos", observation_height=32,
+                       observation_width=32)
+    obs, _ = env.reset(seed=1234)
+    rec = plan_episode(ToolHitEnv(tool="book", setting=1, obs_type="agent_pos", observation_height=32,
+                                  observation_width=32), 1234)
+    futures, current = [obs["keypoints_future"].reshape(8, 14)], [obs["keypoints"]]
+    for a in rec["actions"][:10]:
+        obs, *_ = env.step(np.asarray(a, dtype=np.float32))
+        futures.append(obs["keypoints_future"].reshape(8, 14))
+        current.append(obs["keypoints"])
+    for t in range(len(current) - 1):
+        assert np.allclose(futures[t][0], current[t + 1], atol=1e-4)
+    unseeded, _ = env.reset()
+    assert np.allclose(unseeded["keypoints_future"].reshape(8, 14), unseeded["keypoints"][None])
