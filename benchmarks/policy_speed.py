@@ -153,6 +153,8 @@ def main() -> None:
                 continue
             r["chunk_speedup_vs_diffusion"] = d["per_chunk_ms"] / r["per_chunk_ms"]
             r["train_speedup_vs_diffusion"] = r["train_samples_per_s"] / d["train_samples_per_s"]
+    if args.only and args.out.exists():  # a subset of rows: keep the file's other rows
+        results = {**json.loads(args.out.read_text())["results"], **results}
     out = {"results": results, "machine": f"{platform.machine()} {os.cpu_count()} cores, torch {torch.__version__}",
            "image": "128x128", "batch": args.batch}
     print(json.dumps({k: {m: round(v, 3) for m, v in r.items()} for k, r in results.items()}, indent=1))
