@@ -17,19 +17,22 @@ Velocity = Callable[[Tensor, Tensor], Tensor]  # (x_tau (B, ...), tau (B,)) -> v
 
 
 def flow_matching_loss(velocity: Velocity, target: Tensor, mask: Tensor | None = None,
-                       generator: torch.Generator | None = None) -> Tensor:
-    """||u(X^tau, tau) - (X - eps)||^2, averaged over the unmasked elements.
+                       generator: torch.Generator | None = None, reduction: str = "mean") -> Tensor:
+    """||u(X^tau, tau) - (X - eps)||^2, averaged over the unmasked elements: a scalar, or with
+    reduction="none" one value per sample (B,) (LeRobot's per-sample weighting).
 
     target: (B, ...) clean samples X; mask: broadcastable to target, 1 where the loss counts."""
+    if reduction not in ("mean", "none"):
+        raise ValueError(f"reduction={reduction!r}: choose 'mean' or 'none'")
     b = target.shape[0]
     tau = torch.rand(b, device=target.device, generator=generator)
     eps = torch.randn(target.shape, device=target.device, generator=generator)
     t = tau.view(b, *([1] * (target.dim() - 1)))
     x_tau = t * target + (1.0 - t) * eps
     err = (velocity(x_tau, tau) - (target - eps)) ** 2
-    if mask is None:
-        return err.mean()
-    mask = mask.expand_as(err).to(err.dtype)
+    mask = torch.ones_like(err) if mask is None else mask.expand_as(err).to(err.dtype)
+    if reduction == "none":
+        return (err * mask).flatten(1).sum(1) / mask.flatten(1).sum(1).clamp_min(1.0)
     return (err * mask).sum() / mask.sum().clamp_min(1.0)
 
 

@@ -72,9 +72,9 @@ class KeypointFlow(nn.Module):
         """image (B, 3, H, W); kp_hist (B, n_obs, K, 2) normalised -> (B, cond_dim)."""
         return torch.cat([self.image(image), self.kp_encoder(kp_hist.flatten(1))], dim=-1)
 
-    def loss(self, image: Tensor, kp_hist: Tensor, future: Tensor, mask: Tensor | None) -> Tensor:
+    def loss(self, image: Tensor, kp_hist: Tensor, future: Tensor, mask: Tensor | None, reduction: str = "mean") -> Tensor:
         cond = self.condition(image, kp_hist)
-        return flow_matching_loss(lambda x, t: self.velocity(x, t, cond), future, mask)
+        return flow_matching_loss(lambda x, t: self.velocity(x, t, cond), future, mask, reduction=reduction)
 
     @property
     def sample_shape(self) -> tuple[int, int, int]:
@@ -126,8 +126,8 @@ class ActionFlow(nn.Module):
             parts.append(self.affordance(affordance))
         return torch.cat(parts, dim=-1)
 
-    def loss(self, cond: Tensor, actions: Tensor, mask: Tensor | None) -> Tensor:
-        return flow_matching_loss(lambda x, t: self.velocity(x, t, cond), actions, mask)
+    def loss(self, cond: Tensor, actions: Tensor, mask: Tensor | None, reduction: str = "mean") -> Tensor:
+        return flow_matching_loss(lambda x, t: self.velocity(x, t, cond), actions, mask, reduction=reduction)
 
     def sample(self, cond: Tensor, generator: torch.Generator | None = None) -> Tensor:
         shape = (cond.shape[0], self.cfg.chunk_size, self.cfg.action_dim)
@@ -162,6 +162,16 @@ class ForgePolicy(PreTrainedPolicy):
 
     config_class = ForgeConfig
     name = "forge"
+    _from_checkpoint = False  # True while from_pretrained builds the policy (its weights follow)
+
+    @classmethod
+    def from_pretrained(cls, *args, **kwargs):
+        """LeRobot's from_pretrained; the policy is built from its own folder alone (System 2 included)."""
+        ForgePolicy._from_checkpoint = True
+        try:
+            return super().from_pretrained(*args, **kwargs)
+        finally:
+            ForgePolicy._from_checkpoint = False
 
     def __init__(self, config: ForgeConfig, **kwargs):
         super().__init__(config)
@@ -174,7 +184,9 @@ class ForgePolicy(PreTrainedPolicy):
         if config.variant == "fm_affordance" and config.stage == "actions":
             self._init_affordance()
         if config.stage == "actions" and self.keypoint_flow is not None:
-            if config.pretrained_path is None:  # fresh stage-2 training; a reload gets the weights from its checkpoint
+            # fresh stage-2 training only: a saved policy (from_pretrained, lerobot-eval, --resume) carries
+            # System 2 in its own model.safetensors and never reads keypoint_model_path
+            if config.pretrained_path is None and not ForgePolicy._from_checkpoint:
                 self._load_keypoint_model(Path(config.keypoint_model_path))
             self.keypoint_flow.requires_grad_(False)
             self.keypoint_flow.eval()
@@ -266,6 +278,9 @@ class ForgePolicy(PreTrainedPolicy):
 
     def _initial_points(self, batch: dict) -> Tensor:
         """(B, 2, 2) normalised: the first frame's hitting and target points (variant fm)."""
+        if OBS_ENV_STATE not in batch:
+            raise KeyError(f"--policy.variant={self.config.variant} conditions on {OBS_ENV_STATE}, which this batch lacks: "
+                           "the dataset or env must provide it (forge-build-sim and --env.type=toolhit do)")
         env = batch[OBS_ENV_STATE]
         if env.dim() == 3:  # a training window: constant in an episode, take the current step
             env = env[:, -1]
@@ -364,7 +379,9 @@ class ForgePolicy(PreTrainedPolicy):
             return None  # variant fm on a dataset without keypoints
         return self._norm_kp(self._history(batch, OBS_KEYPOINTS, 3, training))
 
-    def forward(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict]:
+    def forward(self, batch: dict[str, Tensor], reduction: str = "mean") -> tuple[Tensor, dict]:
+        """The stage's flow-matching loss: a scalar, or (B,) per sample with reduction="none" (what
+        lerobot-train asks for when it weights samples)."""
         c = self.config
         batch = self._unflatten(batch)
         image = self._current(batch, c.image_key)
@@ -375,16 +392,16 @@ class ForgePolicy(PreTrainedPolicy):
             mask = None
             if KEYPOINTS_FUTURE_IS_PAD in batch:
                 mask = (~batch[KEYPOINTS_FUTURE_IS_PAD].bool()).view(future.shape[0], c.horizon, 1, 1)
-            loss = self.keypoint_flow.loss(image, kp_hist[:, :, idx], future, mask)
-            return loss, {"loss_keypoints": loss.item()}
+            loss = self.keypoint_flow.loss(image, kp_hist[:, :, idx], future, mask, reduction)
+            return loss, {"loss_keypoints": loss.mean().item()}
         plan = self._plan(batch, image, kp_hist, training=True)
         state = self._history(batch, OBS_STATE, 2, training=True) if c.state_dim else None
         cond = self.action_flow.condition(image, state, plan, self._affordance(batch) if c.variant == "fm_affordance" else None)
         mask = None
         if "action_is_pad" in batch:
             mask = (~batch["action_is_pad"].bool())[..., None]
-        loss = self.action_flow.loss(cond, batch[ACTION], mask)
-        return loss, {"loss_actions": loss.item()}
+        loss = self.action_flow.loss(cond, batch[ACTION], mask, reduction)
+        return loss, {"loss_actions": loss.mean().item()}
 
     # ------------------------------------------------------------------ inference
     @torch.no_grad()

@@ -29,12 +29,16 @@ def quiet_video_encoder() -> None:
     av.logging.set_level(av.logging.ERROR)
 
 
-def draw(frame: np.ndarray, keypoints: np.ndarray, plan: np.ndarray | None, path: list, scale: int = 4) -> np.ndarray:
+def draw(frame: np.ndarray, keypoints: np.ndarray, plan: np.ndarray | None, path: list, scale: int = 4,
+         tracked: list[int] | None = None) -> np.ndarray:
+    """`plan` (H, len(tracked), 2): the predicted tracks of keypoints[tracked] (all 7 by default; the
+    5 tool points for the atm variant)."""
     img = cv2.resize(frame, None, fx=scale, fy=scale, interpolation=cv2.INTER_NEAREST)
     s = lambda p: (int(round(p[0] * scale)), int(round(p[1] * scale)))  # noqa: E731  (pixel -> upscaled pixel)
     if plan is not None:
-        for k in range(plan.shape[1]):
-            pts = [keypoints[k]] + list(plan[:, k])
+        tracked = tracked if tracked is not None else list(range(plan.shape[1]))
+        for j, k in enumerate(tracked):
+            pts = [keypoints[k]] + list(plan[:, j])
             for h in range(len(pts) - 1):
                 fade = 1.0 - 0.8 * h / len(pts)
                 colour = tuple(int(c * fade + 255 * (1 - fade)) for c in COLOURS[k])
@@ -57,6 +61,7 @@ def run(policy_path: Path, tool: str, setting: int, seed: int, out: Path, max_st
     policy.eval()
     pre, post = make_pre_post_processors(policy.config, pretrained_path=str(policy_path))
     h, w = policy.config.image_size
+    tracked = policy.config.track_indices
     env = ToolHitEnv(tool=tool, setting=setting, observation_height=h, observation_width=w)
     obs, info = env.reset(seed=seed)
     policy.reset()
@@ -70,16 +75,52 @@ def run(policy_path: Path, tool: str, setting: int, seed: int, out: Path, max_st
         action = post(policy.select_action(batch))
         if new_chunk and policy.last_keypoint_plan is not None:
             plan = policy.last_keypoint_plan[0].cpu().numpy()
-        frames.append(draw(obs["pixels"]["agentview"], obs["keypoints"], plan, path))
+        frames.append(draw(obs["pixels"]["agentview"], obs["keypoints"], plan, path, tracked=tracked))
         obs, _, terminated, truncated, info = env.step(action[0].numpy())
         if terminated or truncated:
             break
-    frames.append(draw(obs["pixels"]["agentview"], obs["keypoints"], plan, path))
+    frames.append(draw(obs["pixels"]["agentview"], obs["keypoints"], plan, path, tracked=tracked))
     out.parent.mkdir(parents=True, exist_ok=True)
     quiet_video_encoder()
     imageio.mimsave(out, frames, fps=env.metadata["render_fps"], codec="libx264")
     env.close()
     return {"success": bool(info.get("is_success")), "steps": len(frames) - 1, "video": str(out)}
+
+
+def check_args(p: argparse.ArgumentParser, args) -> None:
+    """Every bad input is one line naming the flag, before anything is loaded or written."""
+    import json
+    import os
+
+    from gym_toolhit import SETTINGS, TOOLS
+
+    cfg_file = args.policy_path / "config.json"
+    if not cfg_file.exists():
+        p.error(f"--policy-path {args.policy_path} has no config.json: give a checkpoints/.../pretrained_model folder")
+    try:
+        cfg = json.loads(cfg_file.read_text())
+    except json.JSONDecodeError:
+        p.error(f"--policy-path {args.policy_path}: config.json is not JSON; is the checkpoint complete?")
+    if cfg.get("type") != "forge":
+        p.error(f"--policy-path {args.policy_path} is a {cfg.get('type')!r} policy; forge-visualize draws the keypoint "
+                "plans of a forge policy")
+    if cfg.get("stage") != "actions":
+        p.error(f"--policy-path {args.policy_path} is a stage-1 (keypoints) forge model; give the stage-2 (actions) "
+                "checkpoint, which acts")
+    if not (args.policy_path / "policy_preprocessor.json").exists():
+        p.error(f"--policy-path {args.policy_path} has no policy_preprocessor.json: give a lerobot-train checkpoint "
+                "folder (checkpoints/.../pretrained_model), which holds the policy's processors")
+    if args.tool not in TOOLS:
+        p.error(f"--tool {args.tool!r}: choose from {', '.join(TOOLS)}")
+    if args.setting not in SETTINGS:
+        p.error(f"--setting {args.setting}: choose from {', '.join(map(str, SETTINGS))}")
+    if args.steps < 1:
+        p.error(f"--steps must be >= 1, got {args.steps}")
+    if args.out.suffix.lower() != ".mp4":
+        p.error(f"--out {args.out}: the video is an MP4; name it ....mp4")
+    parent = next((d for d in [args.out.parent, *args.out.parent.parents] if d.exists()), Path("."))
+    if args.out.is_dir() or not parent.is_dir() or not os.access(parent, os.W_OK):
+        p.error(f"--out {args.out}: cannot write there ({parent} is not a writable folder); choose another path")
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -92,8 +133,7 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--steps", type=int, default=200)
     p.add_argument("--out", type=Path, default=Path("outputs/keypoint_plan.mp4"))
     args = p.parse_args(argv)
-    if not (args.policy_path / "config.json").exists():
-        p.error(f"--policy-path {args.policy_path} has no config.json: give a checkpoints/.../pretrained_model folder")
+    check_args(p, args)
     res = run(args.policy_path, args.tool, args.setting, args.seed, args.out, args.steps)
     print(f"{args.tool} setting {args.setting} seed {args.seed}: success={res['success']} after {res['steps']} steps; "
           f"video {res['video']}")

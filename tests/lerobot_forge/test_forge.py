@@ -400,3 +400,42 @@ def test_plan_cache_reuses_each_frames_plan(tmp_path):
     assert torch.equal(plans[0], plans[1]) and torch.equal(plans[1], plans[2]) and not torch.equal(plans[2], plans[3])
     policy(dict(data, index=torch.tensor([12, 13, 14, 15])))
     assert calls == [4, 4, 2]  # frames 14, 15 are new
+
+
+def test_a_saved_stage2_policy_needs_only_its_own_folder(tmp_path, monkeypatch):
+    """System 2's weights live in the stage-2 checkpoint: loading it from elsewhere, with the stage-1
+    folder gone, gives the same policy."""
+    import shutil
+
+    make("keypoints").save_pretrained(tmp_path / "stage1")
+    policy = make("actions", keypoint_model_path=str(tmp_path / "stage1"))
+    policy.save_pretrained(tmp_path / "stage2")
+    shutil.rmtree(tmp_path / "stage1")
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    monkeypatch.chdir(elsewhere)
+    loaded = ForgePolicy.from_pretrained(tmp_path / "stage2")
+    for k, v in policy.state_dict().items():
+        assert torch.equal(v, loaded.state_dict()[k]), k
+    obs = {k: v[:, -1] for k, v in batch().items() if k.startswith("observation") and "future" not in k}
+    torch.manual_seed(2)
+    a = policy.predict_action_chunk(obs)
+    torch.manual_seed(2)
+    assert torch.equal(a, loaded.predict_action_chunk(obs))
+
+
+def test_forward_reduction_none_gives_one_loss_per_sample():
+    """LeRobot's per-sample weighting calls forward(batch, reduction="none")."""
+    for stage in ("keypoints", "actions"):
+        policy = make(stage, variant="forge" if stage == "keypoints" else "fm")
+        data = batch()
+        torch.manual_seed(0)
+        mean, _ = policy(data)
+        torch.manual_seed(0)
+        per_sample, info = policy(data, reduction="none")
+        assert per_sample.shape == (4,) and torch.allclose(per_sample.mean(), mean, atol=1e-6)
+        with pytest.raises(ValueError, match="reduction='sum'"):
+            policy(data, reduction="sum")
+    fm = make("actions", variant="fm")
+    with pytest.raises(KeyError, match="variant=fm conditions on observation.environment_state, which this batch lacks"):
+        fm({k: v for k, v in batch().items() if k != "observation.environment_state"})
