@@ -167,6 +167,7 @@ class ToolHitEnv(gym.Env):
         self.tool_keypoints_local = np.zeros((N_TOOL_KEYPOINTS, 3))
         self._steps = 0
         self._no_grip_steps = 0
+        self._terminated = False  # set by a terminating step; step() then asks for reset()
         self._last_frame: np.ndarray | None = None
         self._env_state = np.zeros(ENV_STATE_DIM, dtype=np.float32)
 
@@ -262,6 +263,7 @@ class ToolHitEnv(gym.Env):
         mujoco.mj_step(m, d, 50)  # 0.1 s for the grasp to settle
         self._steps = 0
         self._no_grip_steps = 0
+        self._terminated = False  # set by a terminating step; step() then asks for reset()
         self.tool_keypoints_local = kp.choose_tool_keypoints(self)
         obs = self._get_obs()
         self._env_state = obs["keypoints"][:2].reshape(-1).copy()  # first-frame hit and target pixels
@@ -296,6 +298,9 @@ class ToolHitEnv(gym.Env):
         return float(self.hit_table[self.hit_index, 2])
 
     def step(self, action):
+        if self._terminated:
+            raise RuntimeError("ToolHit: the episode has terminated (a strike, a drop or a wrong-part contact); "
+                               "call reset() before step()")
         action = np.asarray(action, dtype=np.float64)
         if action.shape != (7,):
             raise ValueError(f"action must have shape (7,), got {action.shape}")
@@ -335,6 +340,7 @@ class ToolHitEnv(gym.Env):
             dropped = False  # struck while held, this very step
         failed = dropped or (wrong_contact and self.judge.wrong_part_ends_episode)
         terminated = bool(success or failed)
+        self._terminated = terminated
         limit = self._max_episode_steps
         truncated = bool(limit is not None and self._steps >= limit and not terminated)
         return obs, float(success), terminated, truncated, self._info(success, dropped, wrong_contact)
@@ -474,7 +480,7 @@ class ToolHitEnv(gym.Env):
             "qacc_warmstart": d.qacc_warmstart.copy(),
             "hit_index": self.hit_index, "tool_keypoints_local": self.tool_keypoints_local.copy(),
             "env_state": self._env_state.copy(),
-            "steps": self._steps, "no_grip_steps": self._no_grip_steps,
+            "steps": self._steps, "no_grip_steps": self._no_grip_steps, "terminated": self._terminated,
             "np_random": self._np_random,
         }
 
@@ -491,6 +497,7 @@ class ToolHitEnv(gym.Env):
         self.tool_keypoints_local = state["tool_keypoints_local"]
         self._env_state = state["env_state"]
         self._steps, self._no_grip_steps = state["steps"], state["no_grip_steps"]
+        self._terminated = state.get("terminated", False)
         self._np_random = state["np_random"]
 
 

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from functools import partial
+from typing import Literal, get_args
 
 import gymnasium as gym
 import numpy as np
@@ -27,6 +28,9 @@ OBS_KEYPOINTS = "observation.keypoints"
 OBS_KEYPOINTS_VISIBLE = "observation.keypoints_visible"
 OBS_KEYPOINTS_FUTURE = "observation.keypoints_future"
 UNSEEN_TOOLS = ["scoop", "shoe", "book"]  # the paper's held-out tools (Sec. 4.1)
+ToolName = Literal["hammer", "tobject", "pickaxe", "mustard", "scoop", "shoe", "book"]
+SettingNumber = Literal[1, 2, 3]
+assert set(get_args(ToolName)) == set(TOOLS) and set(get_args(SettingNumber)) == set(SETTINGS)
 
 
 class FlatKeypoints(gym.ObservationWrapper):
@@ -108,8 +112,10 @@ class ToolHitEnvConfig(EnvConfig):
     task: str | None = "ToolHit-v0"  # gym task name in the gym_toolhit namespace
     fps: int = 20  # control frequency, Hz
     episode_length: int = 200  # control steps per episode (10 s)
-    tools: list[str] = field(default_factory=lambda: list(UNSEEN_TOOLS))  # one task group each
-    settings: list[int] = field(default_factory=lambda: list(SETTINGS))  # one task each, 1..3
+    # Literal types: a bad --env.tools / --env.settings value fails in draccus's parsing with a last line
+    # naming the valid values (a ValueError in __post_init__ would end in draccus's "Couldn't instantiate")
+    tools: list[ToolName] = field(default_factory=lambda: list(UNSEEN_TOOLS))  # one task group each
+    settings: list[SettingNumber] = field(default_factory=lambda: list(SETTINGS))  # one task each, 1..3
     obs_type: str = "pixels_agent_pos"  # or "agent_pos" (no camera image)
     observation_height: int = 128  # agentview image, pixels
     observation_width: int = 128  # agentview image, pixels

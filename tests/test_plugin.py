@@ -1,6 +1,7 @@
 """LeRobot finds the plugin by itself and runs ToolHit through its own CLIs."""
 
 import json
+import re
 import os
 import subprocess
 import sys
@@ -41,6 +42,8 @@ def test_toolhit_parses_through_lerobot_config_parser():
     import lerobot_policy_forge  # noqa: F401
     from lerobot.envs.configs import EnvConfig
 
+    from lerobot_policy_forge.env_config import ToolHitEnvConfig
+
     @dataclass
     class Pipeline:  # the `env` field as lerobot-eval's EvalPipelineConfig nests it
         env: EnvConfig
@@ -55,15 +58,19 @@ def test_toolhit_parses_through_lerobot_config_parser():
     assert cfg.features_map["keypoints"] == "observation.keypoints"
     assert cfg.features_map["environment_state"] == "observation.environment_state"
     assert cfg.features["environment_state"].shape == (4,) and cfg.success_rule == "strict"
-    for arg, message in [("--env.tools=[wrench]", "env.tools: unknown tool(s) ['wrench']"),
-                         ("--env.settings=[0]", "env.settings: unknown setting(s) [0]")]:
-        with pytest.raises(Exception) as err:
+    for arg, message in [("--env.tools=[wrench]", "Cannot convert 'wrench' (<class 'str'>) into one of: hammer, "
+                                                  "tobject, pickaxe, mustard, scoop, shoe, book"),
+                         ("--env.settings=[0]", "Cannot convert '0' (<class 'int'>) into one of: 1, 2, 3")]:
+        with pytest.raises(Exception, match=re.escape(message)):
             parse(arg)
-        chain, e = [], err.value  # draccus re-raises; our message is in the chained cause
-        while e is not None:
-            chain.append(str(e))
-            e = e.__cause__ or e.__context__
-        assert any(message in m for m in chain), chain
+    # in lerobot-eval itself the last line is LeRobot's one-line parse error naming the valid tools
+    proc = subprocess.run([str(Path(sys.executable).parent / "lerobot-eval"), "--policy.path=/nonexistent",
+                           "--env.type=toolhit", "--env.tools=[spoon]"], capture_output=True, text=True, timeout=300)
+    assert proc.returncode != 0
+    assert proc.stderr.strip().splitlines()[-1] == ("error: `env.tools.0`: Cannot convert 'spoon' (<class 'str'>) into "
+                                                   "one of: hammer, tobject, pickaxe, mustard, scoop, shoe, book")
+    with pytest.raises(ValueError, match=r"env.tools: unknown tool\(s\) \['wrench'\]"):  # built in Python
+        ToolHitEnvConfig(tools=["wrench"])
 
 
 def test_create_envs_is_one_group_per_tool_one_task_per_setting():

@@ -33,8 +33,10 @@ def rollout(env, seed, n=6):
     env.action_space.seed(seed)
     out = [obs]
     for _ in range(n):
-        obs, *_ = env.step(env.action_space.sample())
+        obs, _, terminated, _, _ = env.step(env.action_space.sample())
         out.append(obs)
+        if terminated:  # a random gripper command can drop the tool
+            break
     return out
 
 
@@ -51,9 +53,11 @@ def test_check_env_determinism_pickle_render(tool, setting):
     for a, b in zip(rollout(env, seed=3), first, strict=True):
         assert_obs_equal(a, b)
 
-    # a pickled env continues exactly like the original
+    # a pickled env continues exactly like the original (mid-episode: the rollout may have ended)
+    env.reset(seed=5)
+    action = np.array([0.3] * 6 + [1.0], dtype=np.float32)  # gripper closed: the tool stays held
+    env.step(action)
     clone = pickle.loads(pickle.dumps(env))
-    action = np.full(7, 0.3, dtype=np.float32)
     for _ in range(3):
         a, *_ = env.step(action)
         b, *_ = clone.step(action)
@@ -291,6 +295,10 @@ def test_opening_the_gripper_drops_the_tool():
         if terminated:
             break
     assert terminated and info["tool_dropped"] and not info["is_success"] and reward == 0.0
+    with pytest.raises(RuntimeError, match=r"the episode has terminated .* call reset\(\) before step\(\)"):
+        env.step(np.zeros(7, dtype=np.float32))
+    env.reset(seed=1)
+    env.step(np.zeros(7, dtype=np.float32))  # a new episode steps again
 
 
 def test_bad_inputs_give_clear_errors():
