@@ -128,31 +128,70 @@ def _read_attempts(group_dir: Path) -> list[dict]:
     return sorted(out, key=lambda a: a["attempt"])
 
 
-def check_resumable(work: Path, root: Path, manifest: dict, noun: str, command: str) -> bool:
-    """The resume rule of both builders: True if `root` is this run's finished output (a rerun is a
-    no-op); BuildError if `work` holds a run with other arguments or `root` is something else."""
+BUILD_META = "forge_build.json"  # DIR/meta/forge_build.json: the arguments the dataset was assembled with
+
+
+def check_resumable(work: Path, root: Path, manifest: dict, noun: str, command: str, kept_work: bool = True,
+                    reusable: frozenset = frozenset()) -> bool:
+    """The resume rule of both builders. True if `root` is already this run's dataset (a rerun is a
+    no-op); False if there is work to do; BuildError if `work` holds kept work made with other
+    arguments or `root` is something else.
+
+    `kept_work`: whether `work` holds anything worth keeping (planned demos, tracked episodes); a run
+    that kept nothing (e.g. it failed validation) never binds the next one. `reusable`: the manifest
+    fields whose change keeps that work valid (they only change the assembled dataset): a rerun with
+    other values reuses the work and rewrites `root`. A dataset records the arguments it was
+    assembled with in its own `meta/forge_build.json` (written before its final rename), so a kill
+    between that rename and the manifest's update cannot make a finished dataset look unfinished."""
     manifest_path = work / "manifest.json"
     old: dict = {}
     if manifest_path.exists():
         try:
             old = json.loads(manifest_path.read_text())
         except json.JSONDecodeError as e:
-            raise BuildError(f"{manifest_path} is corrupted; delete {work} to start over") from e
-        diff = sorted(k for k in manifest if old.get(k) != manifest[k])
-        if diff:
-            raise BuildError(
-                f"{work} holds a {noun} with other {', '.join(diff)} "
-                f"({', '.join(f'{k}={old.get(k)}' for k in diff)}); rerun with the same arguments, "
-                f"or choose a new --root"
-            )
-    if root.exists():
-        if not old.get("complete"):
-            raise BuildError(f"--root {root} exists and is not a finished {command} dataset; choose a new --root "
-                             f"or delete it")
-        if not (root / "meta" / "info.json").exists():
+            if kept_work:
+                raise BuildError(f"{manifest_path} is corrupted; delete {work} to start over") from e
+    bad = sorted(k for k in manifest if old and old.get(k) != manifest[k] and k not in reusable)
+    if bad and kept_work:
+        raise BuildError(
+            f"{work} holds a {noun} with other {', '.join(bad)} "
+            f"({', '.join(f'{k}={old.get(k)}' for k in bad)}); rerun with the same arguments, "
+            f"or choose a new --root"
+        )
+    if not root.exists():
+        return False
+    if not (root / "meta" / "info.json").exists():
+        if old.get("complete"):
             raise BuildError(f"{root} is marked complete but has no meta/info.json; delete it and {work} and redo it")
-        return True
-    return False
+        raise BuildError(f"--root {root} exists and is not a finished {command} dataset; choose a new --root or "
+                         "delete it")
+    built_file = root / "meta" / BUILD_META
+    if built_file.exists():
+        built = json.loads(built_file.read_text())
+        differ = sorted(k for k in manifest if built.get(k) != manifest[k])
+        if not differ:
+            if not old.get("complete") and manifest_path.exists():
+                write_json_atomic(manifest_path, {**old, **manifest, "complete": True})
+            return True
+        if set(differ) <= reusable:
+            return False  # reassemble with the new arguments, then replace root
+        raise BuildError(f"{root} holds a dataset made with other {', '.join(differ)}; choose a new --root")
+    if old.get("complete") and not any(old.get(k) != manifest[k] for k in manifest):
+        return True  # a dataset from before forge_build.json
+    raise BuildError(f"--root {root} exists and is not a finished {command} dataset; choose a new --root or delete it")
+
+
+def replace_dir(new: Path, dest: Path) -> None:
+    """Rename `new` to `dest`, replacing a previous `dest` (kept as DEST.old until `new` is in place)."""
+    if dest.exists():
+        old = dest.with_name(dest.name + ".old")
+        if old.exists():
+            shutil.rmtree(old)
+        os.replace(dest, old)
+        os.replace(new, dest)
+        shutil.rmtree(old)
+    else:
+        os.replace(new, dest)
 
 
 def paper_card() -> dict:
@@ -191,14 +230,22 @@ class SimBuilder:
     def split_roots(self) -> dict[str, Path]:
         return {name: split_root(self.root, name) for name, tools in SPLITS.items() if set(tools) & set(self.tools)}
 
+    # what only changes the assembled dataset: the planned demos stay valid (each tool and setting's
+    # seeds run in one fixed order, so a larger --episodes or another tool only adds attempts)
+    REUSABLE = frozenset({"repo_id", "tools", "settings", "episodes", "image_size"})
+
+    def kept_work(self) -> bool:
+        return any(self.work.glob("*_s*/attempt_*.json"))
+
     def check_outputs(self) -> bool:
         """True if the dataset is already complete; raises BuildError on conflicting outputs."""
-        done = check_resumable(self.work, self.root, self.manifest, "build", "forge-build-sim")
+        done = check_resumable(self.work, self.root, self.manifest, "build", "forge-build-sim",
+                               self.kept_work(), self.REUSABLE)
         for name, path in self.split_roots().items():
             if done and not (path / "meta" / "info.json").exists():
                 raise BuildError(f"{self.root} is complete but its split {path} is missing; delete {self.root} and "
                                  f"rerun the same command to reassemble (the MPPI attempts in {self.work} are kept)")
-            if not done and path.exists():
+            if not done and path.exists() and not self.root.exists():
                 raise BuildError(f"{path} exists but {self.root} is not a finished build; choose a new --root or "
                                  f"delete {path}")
         return done
@@ -207,9 +254,13 @@ class SimBuilder:
     def plan(self) -> dict[tuple[str, int], dict]:
         self.work.mkdir(parents=True, exist_ok=True)
         mp = self.work / "manifest.json"
-        if not mp.exists():
-            write_json_atomic(mp, {**self.manifest, "complete": False})
-        old = json.loads(mp.read_text())
+        try:
+            old = json.loads(mp.read_text()) if mp.exists() else {}
+        except json.JSONDecodeError:
+            old = {}  # check_outputs let it pass: nothing was kept
+        if not old or any(old.get(k) != v for k, v in self.manifest.items()):
+            old = {**self.manifest, "complete": False, "mppi_threads_used": old.get("mppi_threads_used", [])}
+            write_json_atomic(mp, old)
         threads = sorted(set(old.get("mppi_threads_used", [])) | {self.mppi.nthread})
         write_json_atomic(mp, {**old, "mppi_threads_used": threads})
         stats = {}
@@ -310,9 +361,10 @@ class SimBuilder:
             (scratch / name / "meta" / "toolhit_episodes.jsonl").write_text("".join(json.dumps(e) + "\n" for e in own))
             os.replace(scratch / name, split_tmps[name])
         shutil.rmtree(scratch)
+        write_json_atomic(self.tmp / "meta" / BUILD_META, {**self.manifest, "command": "forge-build-sim"})
         for name, path in split_tmps.items():
-            os.replace(path, self.split_roots()[name])
-        os.replace(self.tmp, self.root)  # last: DIR exists only with its splits beside it
+            replace_dir(path, self.split_roots()[name])
+        replace_dir(self.tmp, self.root)  # last: DIR exists only with its splits beside it
         old = json.loads((self.work / "manifest.json").read_text())
         write_json_atomic(self.work / "manifest.json", {**old, **self.manifest, "complete": True})
 
@@ -398,6 +450,10 @@ def _parse_list(text: str, valid, kind: str, cast=str) -> list:
     bad = [x for x in items if x not in valid]
     if bad or not items:
         raise BuildError(f"--{kind}: unknown {bad or text!r}; choose from {list(valid)} or 'all'")
+    twice = sorted({x for x in items if items.count(x) > 1}, key=items.index)
+    if twice:
+        raise BuildError(f"--{kind}: {', '.join(map(str, twice))} given twice; list each once (it would be built twice "
+                         "from the same seeds)")
     return items
 
 
@@ -426,8 +482,15 @@ def main(argv: list[str] | None = None) -> None:
         settings = _parse_list(args.settings, SETTINGS, "settings", cast=int)
         if args.episodes < 1:
             raise BuildError("--episodes must be >= 1")
-        if args.image_size < 16:
-            raise BuildError("--image-size must be >= 16 pixels")
+        if not 16 <= args.image_size <= 2048:
+            raise BuildError(f"--image-size {args.image_size}: choose 16..2048 pixels")
+        if not (np.isfinite(args.max_attempts_factor) and args.max_attempts_factor >= 1):
+            raise BuildError(f"--max-attempts-factor {args.max_attempts_factor}: a finite number >= 1 (attempts per demo)")
+        parent = next((d for d in args.root.absolute().parents if d.exists()), None)
+        if args.root.exists() and not args.root.is_dir():
+            raise BuildError(f"--root {args.root} is a file; choose a folder")
+        if parent is None or not os.access(parent, os.W_OK | os.X_OK):
+            raise BuildError(f"--root {args.root}: cannot write in {parent}; choose a folder you can write to")
         if "/" not in args.repo_id:
             raise BuildError(f"--repo-id {args.repo_id!r}: use the form USER/NAME")
         if min(args.mppi_samples, args.mppi_horizon) < 1 or args.mppi_temperature <= 0 or args.mppi_noise <= 0:

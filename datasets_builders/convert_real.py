@@ -36,10 +36,10 @@ from tqdm import tqdm
 
 from gym_toolhit import TOOLS
 
-from .build_sim import (ACTION_FEATURE, ENV_STATE_FEATURE, BuildError, check_resumable, future_keypoints, keypoint_features, paper_card,
+from .build_sim import (ACTION_FEATURE, BUILD_META, ENV_STATE_FEATURE, BuildError, check_resumable, replace_dir, future_keypoints, keypoint_features, paper_card,
                         write_json_atomic)
 from .keypoints2d import CoTracker, LKTracker, ModelLoadError, Sam2Masker, grabcut_mask, tool_keypoints
-from .real_io import DEFAULT_STATE_KEYS, FORMATS, ConvertError, RawEpisode, open_input, state_and_actions
+from .real_io import DEFAULT_STATE_KEYS, FORMATS, ConvertError, RawEpisode, clipped_count, open_input, state_and_actions
 
 BUILD_FORMAT = 1
 MIN_MASK_PIXELS = 20
@@ -181,9 +181,15 @@ class RealConverter:
         self._masker = self._tracker = None
 
     # ------------------------------------------------------------------ checks
+    # what only changes the assembly: the tracked keypoints (per episode and annotation) stay valid
+    REUSABLE = frozenset({"repo_id", "fps", "state_keys", "action_key", "action_convention", "pos_scale", "rot_scale",
+                          "image_size", "robot_type", "quat_order"})
+
     def check_outputs(self) -> bool:
         """True if the dataset is already complete; raises BuildError on conflicting outputs."""
-        return check_resumable(self.work, self.root, self.manifest, "conversion", "forge-convert-real")
+        kept = any((self.work / "episodes").glob("*.npz"))
+        return check_resumable(self.work, self.root, self.manifest, "conversion", "forge-convert-real", kept,
+                               self.REUSABLE)
 
     # ------------------------------------------------------------------ phase 1: keypoints
     def _models(self):
@@ -230,7 +236,11 @@ class RealConverter:
         self.work.mkdir(parents=True, exist_ok=True)
         (self.work / "episodes").mkdir(exist_ok=True)
         mp = self.work / "manifest.json"
-        if not mp.exists():
+        try:
+            old = json.loads(mp.read_text()) if mp.exists() else {}
+        except json.JSONDecodeError:
+            old = {}  # check_outputs let it pass: nothing was kept
+        if old != {**self.manifest, "complete": old.get("complete")} or not old:
             write_json_atomic(mp, {**self.manifest, "complete": False})
         for stale in (self.work / "episodes").glob("*.tmp*"):
             stale.unlink()  # an episode killed while being written
@@ -243,14 +253,14 @@ class RealConverter:
             if self._cached(cache, annotations, name, base):
                 continue  # tracked by an earlier run with this annotation; assemble re-reads and re-checks it
             ep = load()
+            if len(ep.frames) < 2:
+                raise ConvertError(f"episode {name}: field {self.camera} has {len(ep.frames)} frame(s); need >= 2")
             ann = annotation_for(annotations, name, ep.frames.shape[1:3], base)
             # validate everything now, not after an hour of tracking
             state, _ = state_and_actions(ep, self.fmt, self.state_keys, self.action_key, self.action_convention,
                                          self.pos_scale, self.rot_scale, self.quat_order)
             first = first or {"fps": ep.fps, "state_dim": state.shape[1], "image_hw": ep.frames.shape[1:3], "first": name}
             self._check_consistent(first, name, ep, state, ep.frames if self.image_size is None else None)
-            if len(ep.frames) < 2:
-                raise ConvertError(f"episode {name}: field {self.camera} has {len(ep.frames)} frame; need >= 2")
             key = _annotation_key(ann)
             out = self.episode_keypoints(ep, ann)
             tmp = cache.with_name(cache.name + f".tmp{os.getpid()}.npz")
@@ -288,9 +298,13 @@ class RealConverter:
         # ToolHit's tools keep their sim index, so a merge with a forge-build-sim dataset agrees
         tools = list(TOOLS) + sorted(names - set(TOOLS))
         ds = meta = None
+        n_clipped = n_actions = 0
         try:
             for name, load in tqdm(episodes, desc="write", unit="ep"):
                 ep = load()
+                n_clipped += clipped_count(ep, "action" if self.fmt == "lerobot" else self.action_key,
+                                           self.action_convention)
+                n_actions += 7 * len(ep.frames)
                 state, actions = state_and_actions(ep, self.fmt, self.state_keys, self.action_key,
                                                    self.action_convention, self.pos_scale, self.rot_scale,
                                                    self.quat_order)
@@ -336,7 +350,11 @@ class RealConverter:
             "tools": tools, "tool_index": "index into tools (ToolHit's 7 first, as in forge-build-sim)", "setting": "hitting pattern (annotation 'pattern')",
             **{k: v for k, v in self.manifest.items() if k != "format"},
         }, indent=1))
-        os.replace(self.tmp, self.root)
+        if n_clipped:
+            print(f"forge-convert-real: clipped {n_clipped} of {n_actions} action values to [-1, 1], ToolHit's action "
+                  "range (the env clips a policy's actions the same way)", file=sys.stderr)
+        write_json_atomic(self.tmp / "meta" / BUILD_META, {**self.manifest, "command": "forge-convert-real"})
+        replace_dir(self.tmp, self.root)
         write_json_atomic(self.work / "manifest.json", {**self.manifest, "complete": True})
 
     def features(self, image_hw, state_dim: int) -> dict:

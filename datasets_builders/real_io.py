@@ -100,7 +100,7 @@ def _fields_2d(fields: dict, episode: str) -> dict[str, np.ndarray]:
         v = np.asarray(v)
         if v.dtype.kind not in "fiub":
             raise ConvertError(f"episode {episode}: field {k} is not numeric (dtype {v.dtype})")
-        out[k] = v.reshape(len(v), -1).astype(np.float64) if v.ndim else v
+        out[k] = v.reshape(v.shape[0], int(np.prod(v.shape[1:]))).astype(np.float64) if v.ndim else v
     return out
 
 
@@ -140,6 +140,8 @@ def list_hdf5(path: Path, camera: str, fps: float | None):
         if frames.ndim != 4 or frames.shape[-1] != 3 or frames.dtype != np.uint8:
             raise ConvertError(f"episode {name}: field obs/{key} is {frames.dtype} {frames.shape}, expected uint8 "
                                f"(T, H, W, 3)")
+        if len(frames) < 2:
+            raise ConvertError(f"episode {name}: field obs/{key} has {len(frames)} frame(s); need >= 2")
         return RawEpisode(name, frames, _fields_2d(fields, name), fps)
 
     return [(n, lambda n=n: load(n)) for n in names]
@@ -277,7 +279,12 @@ def state_and_actions(ep: RawEpisode, fmt: str, state_keys, action_key: str, con
             raise ConvertError(f"episode {ep.name}: field {name} contains NaN or inf")
         return v
 
-    def wxyz(q: np.ndarray) -> np.ndarray:
+    def wxyz(q: np.ndarray, name: str = "eef_quat") -> np.ndarray:
+        norms = np.linalg.norm(q, axis=1)
+        if np.any(norms < 1e-6):
+            row = int(np.argmax(norms < 1e-6))
+            raise ConvertError(f"episode {ep.name}: field {name} row {row} is a zero quaternion; a rotation needs a "
+                               "unit quaternion (check the recording)")
         return q[:, [3, 0, 1, 2]] if quat_order == "xyzw" else q
 
     state = np.concatenate([wxyz(field(k, 4)) if k == "eef_quat" else field(k) for k in state_keys], axis=1)
@@ -285,11 +292,19 @@ def state_and_actions(ep: RawEpisode, fmt: str, state_keys, action_key: str, con
         actions = field(action_key, 7)
     elif convention == "absolute":
         targets = field(action_key, 8).copy()
-        targets[:, 3:7] = wxyz(targets[:, 3:7])
+        targets[:, 3:7] = wxyz(targets[:, 3:7], f"{action_key} (its quaternion)")
         actions = absolute_to_delta(targets, field("eef_pos", 3), wxyz(field("eef_quat", 4)), pos_scale, rot_scale)
     else:
         raise ConvertError(f"--action-convention {convention!r}: choose delta or absolute")
-    return state.astype(np.float32), actions.astype(np.float32)
+    # ToolHit's action range, as the env clips what a policy sends (its statistics stay finite)
+    return state.astype(np.float32), np.clip(actions, -1.0, 1.0).astype(np.float32)
+
+
+def clipped_count(ep: RawEpisode, action_key: str, convention: str) -> int:
+    """How many of the episode's delta action values lie outside [-1, 1] (state_and_actions clips them)."""
+    if convention != "delta" or action_key not in ep.fields:
+        return 0
+    return int(np.sum(np.abs(np.asarray(ep.fields[action_key], dtype=np.float64)) > 1.0))
 
 
 def quat_to_matrix(q: np.ndarray) -> np.ndarray:

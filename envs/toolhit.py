@@ -136,6 +136,9 @@ class ToolHitEnv(gym.Env):
         )
 
         self.model = build_model(self.spec_tool)
+        # the offscreen framebuffer (640 x 480 by default) must hold the requested image
+        vis = self.model.vis.global_
+        vis.offwidth, vis.offheight = max(vis.offwidth, self.width), max(vis.offheight, self.height)
         self.data = mujoco.MjData(self.model)
         self._n_substeps = int(round(self.cfg["ctrl_dt"] / self.model.opt.timestep))
         self._lookup_ids()

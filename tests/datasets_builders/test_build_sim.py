@@ -219,24 +219,32 @@ def test_conflicting_and_corrupted_outputs_give_clear_errors(tmp_path, capsys):
     root = tmp_path / "ds"
     b = SimBuilder(["book"], [1], 1, root, REPO, 32)
     b.work.mkdir()
-    (b.work / "manifest.json").write_text(json.dumps({**b.manifest, "episodes": 5, "complete": False}))
+    other_mppi = {**b.manifest, "mppi": {**b.manifest["mppi"], "samples": 7}, "complete": False}
+    (b.work / "manifest.json").write_text(json.dumps(other_mppi))
+    assert b.check_outputs() is False  # nothing was planned with it: it does not bind this run
+    (b.work / "book_s1").mkdir()
+    (b.work / "book_s1" / "attempt_00000.json").write_text("{trunc")
     with pytest.raises(SystemExit):
         main([*base, "--episodes", "1", "--root", str(root)])
-    assert "holds a build with other episodes (episodes=5)" in capsys.readouterr().err
+    assert "holds a build with other mppi" in capsys.readouterr().err  # planned demos are kept: they bind it
 
     (b.work / "manifest.json").write_text("{not json")
     with pytest.raises(BuildError, match="corrupted; delete"):
         b.check_outputs()
     (b.work / "manifest.json").write_text(json.dumps({**b.manifest, "complete": False}))
-    (b.work / "book_s1").mkdir()
-    (b.work / "book_s1" / "attempt_00000.json").write_text("{trunc")
     with pytest.raises(BuildError, match=r"corrupted attempt file .*attempt_00000.json"):
         b.plan()
 
     for args, msg in [(["--tools", "wrench"], "--tools: unknown ['wrench']"),
                       (["--settings", "1,7"], "--settings: unknown [7]"),
-                      (["--episodes", "0"], "--episodes must be >= 1")]:
-        argv = [*base, "--episodes", "1", "--root", str(tmp_path / "x")]
+                      (["--episodes", "0"], "--episodes must be >= 1"),
+                      (["--tools", "book,book"], "--tools: book given twice"),
+                      (["--settings", "1,1"], "--settings: 1 given twice"),
+                      (["--image-size", "4096"], "--image-size 4096: choose 16..2048 pixels"),
+                      (["--root", str(foreign / "something.txt" / "ds")], "cannot write in"),
+                      (["--max-attempts-factor", "nan"], "--max-attempts-factor nan: a finite number >= 1"),
+                      (["--max-attempts-factor", "inf"], "--max-attempts-factor inf: a finite number >= 1")]:
+        argv = [*base, "--episodes", "1", "--root", str(tmp_path / "x"), "--max-attempts-factor", "3"]
         for i in range(0, len(args), 2):
             argv[argv.index(args[i]) + 1] = args[i + 1]
         with pytest.raises(SystemExit):
@@ -283,3 +291,45 @@ def test_group_seeds_are_distinct_and_disjoint_from_evaluation_seeds():
     # lerobot-eval seeds episodes from --seed (default 1000) upwards; benchmarks/chance_rates.py from 10^9
     assert min(seeds) >= 100_000 and max(seeds) < 1_000_000_000
     assert build_sim.SEEN_TOOLS == ("hammer", "tobject", "pickaxe", "mustard")
+
+
+def test_a_larger_build_adds_only_the_missing_demos_and_a_finished_one_survives_a_late_kill(tmp_path, capsys):
+    """--episodes 2 after a finished --episodes 1 plans one more demo (the first is reused, same seed
+    order) and rewrites the dataset; a kill between the dataset's rename and the manifest's update
+    leaves a dataset the next run recognises as finished."""
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    root = tmp_path / "ds"
+    base = ["--tools", "book", "--settings", "1", "--repo-id", REPO, "--image-size", "32", "--root", str(root)]
+    main([*base, "--episodes", "1"])
+    first = sorted((tmp_path / "ds.build" / "book_s1").glob("attempt_*.json"))
+    stamp = {p: p.stat().st_mtime_ns for p in first}
+    one = LeRobotDataset(REPO, root=root)
+    assert one.meta.total_episodes == 1
+    main([*base, "--episodes", "2"])
+    assert {p: p.stat().st_mtime_ns for p in first} == stamp  # not replanned
+    two = LeRobotDataset(REPO, root=root)
+    assert two.meta.total_episodes == 2
+    assert torch_equal(one[0]["action"], two[0]["action"])  # the same first demo
+    assert not (tmp_path / "ds.old").exists() and not (tmp_path / "ds.tmp").exists()
+    manifest = tmp_path / "ds.build" / "manifest.json"
+    manifest.write_text(json.dumps({**json.loads(manifest.read_text()), "complete": False}))  # the late kill
+    capsys.readouterr()
+    main([*base, "--episodes", "2"])
+    assert "is already complete" in capsys.readouterr().out
+    assert json.loads(manifest.read_text())["complete"] is True
+
+
+def torch_equal(a, b) -> bool:
+    import torch
+
+    return bool(torch.equal(a, b))
+
+
+def test_large_images_render_beyond_the_default_framebuffer():
+    from gym_toolhit import ToolHitEnv
+
+    env = ToolHitEnv(tool="book", setting=1, observation_height=1000, observation_width=1000)
+    obs, _ = env.reset(seed=0)
+    assert obs["pixels"]["agentview"].shape == (1000, 1000, 3) and obs["pixels"]["agentview"].std() > 5
+    env.close()

@@ -426,3 +426,64 @@ def test_merge_refuses_datasets_that_differ(tiny_toolhit, converted, tmp_path, c
     err = capsys.readouterr().err
     assert "feature observation.images.agentview differs" in err and "--image-size" in err
     assert not (tmp_path / "both").exists() and not (tmp_path / "both.tmp").exists()
+
+
+def test_a_failed_validation_does_not_lock_out_the_corrected_rerun(episodes, tmp_path, capsys):
+    """A run that stops on a missing field kept nothing: the rerun with --state-keys fixed (or another
+    input) converts into the same --root."""
+    inp, ann = write("hdf5", tmp_path, episodes)
+    with h5py.File(inp, "a") as f:
+        for demo in f["data"]:
+            del f[f"data/{demo}/obs/robot0_joint_vel"]
+    root = tmp_path / "out"
+    base = ["--input", str(inp), "--format", "hdf5", "--annotations", str(ann), "--root", str(root), "--repo-id", REPO]
+    assert "field joint_vel missing" in error_of(base, capsys)
+    assert not root.exists()
+    main([*base, "--state-keys", "joint_pos,eef_pos,eef_quat,gripper_qpos"])
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    assert LeRobotDataset(REPO, root=root).meta.features["observation.state"]["shape"][0] == 7 + 3 + 4 + 2
+
+
+def test_out_of_range_actions_are_clipped_and_bad_values_refused(episodes, tmp_path, capsys):
+    d = tmp_path / "clip"
+    d.mkdir()
+    inp, ann = write("hdf5", d, episodes)
+    with h5py.File(inp, "a") as f:
+        a = f["data/demo_0/actions"][...]
+        a[3, 0] = 1e30
+        a[4, 2] = -7.0
+        f["data/demo_0/actions"][...] = a
+    ds = convert("hdf5", inp, ann, d / "out")
+    assert "clipped 2 of" in capsys.readouterr().err
+    actions = columns(ds, "action")
+    assert actions.max() <= 1.0 and actions.min() >= -1.0
+    stats = ds.meta.stats["action"]
+    assert np.all(np.isfinite(stats["mean"])) and np.all(np.isfinite(stats["std"])) and np.abs(stats["mean"]).max() <= 1
+
+    d = tmp_path / "quat"
+    d.mkdir()
+    inp, ann = write("hdf5", d, episodes)
+    with h5py.File(inp, "a") as f:
+        q = f["data/demo_1/obs/robot0_eef_quat"][...]
+        q[2] = 0.0
+        f["data/demo_1/obs/robot0_eef_quat"][...] = q
+    err = error_of(["--input", str(inp), "--format", "hdf5", "--annotations", str(ann), "--root", str(d / "out"),
+                    "--repo-id", REPO], capsys)
+    assert "episode demo_1: field eef_quat row 2 is a zero quaternion" in err and not (d / "out").exists()
+
+    d = tmp_path / "empty"
+    d.mkdir()
+    inp, ann = write("hdf5", d, episodes)
+    with h5py.File(inp, "a") as f:
+        g = f["data/demo_0"]
+        for key in list(g["obs"]):
+            data = g[f"obs/{key}"][:0]
+            del g[f"obs/{key}"]
+            g[f"obs/{key}"] = data
+        data = g["actions"][:0]
+        del g["actions"]
+        g["actions"] = data
+    err = error_of(["--input", str(inp), "--format", "hdf5", "--annotations", str(ann), "--root", str(d / "out"),
+                    "--repo-id", REPO], capsys)
+    assert "episode demo_0" in err and ("0 frame" in err or "empty" in err), err
