@@ -36,8 +36,8 @@ from tqdm import tqdm
 
 from gym_toolhit import TOOLS
 
-from .build_sim import (ACTION_FEATURE, BUILD_META, ENV_STATE_FEATURE, BuildError, check_resumable, replace_dir, future_keypoints, keypoint_features, paper_card,
-                        write_json_atomic)
+from .dataset_format import (ACTION_FEATURE, BUILD_META, ENV_STATE_FEATURE, BuildError, check_resumable, future_keypoints,
+                             keypoint_features, paper_card, replace_dir, write_json_atomic)
 from .keypoints2d import CoTracker, LKTracker, ModelLoadError, Sam2Masker, grabcut_mask, tool_keypoints
 from .real_io import DEFAULT_STATE_KEYS, FORMATS, ConvertError, RawEpisode, clipped_count, open_input, state_and_actions
 

@@ -27,7 +27,7 @@ import numpy as np
 
 from gym_toolhit import TOOLS
 
-from .build_sim import BuildError
+from .dataset_format import BuildError
 
 # LeRobot's own per-frame columns, written by its writer itself
 _AUTO = {"timestamp", "frame_index", "episode_index", "index", "task_index"}

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .build_sim import BuildError
+from .dataset_format import BuildError
 
 FORMATS = ("hdf5", "folder", "lerobot")
 # observation.state: these fields, concatenated (robomimic's robot0_* names without the prefix);
@@ -110,9 +110,18 @@ def list_hdf5(path: Path, camera: str, fps: float | None):
     import h5py
 
     try:
-        f = h5py.File(path, "r")
-    except OSError as e:
-        raise ConvertError(f"--input {path} is not a readable HDF5 file ({e})") from None
+        return _list_hdf5(path, camera, fps)
+    except BuildError:
+        raise
+    except (OSError, KeyError, ValueError, TypeError, RuntimeError) as e:  # h5py on a damaged file
+        raise ConvertError(f"--input {path} is not a readable HDF5 file ({type(e).__name__}: "
+                           f"{str(e).splitlines()[0] if str(e) else 'no detail'})") from None
+
+
+def _list_hdf5(path: Path, camera: str, fps: float | None):
+    import h5py
+
+    f = h5py.File(path, "r")
     with f:
         if "data" not in f:
             raise ConvertError(f"--input {path}: no 'data' group (robomimic layout: data/demo_N/...)")
@@ -125,6 +134,15 @@ def list_hdf5(path: Path, camera: str, fps: float | None):
         names = sorted(f["data"].keys(), key=lambda n: (len(n), n))  # demo_2 before demo_10
 
     def load(name: str) -> RawEpisode:
+        try:
+            return _load(name)
+        except BuildError:
+            raise
+        except (OSError, KeyError, ValueError, TypeError, RuntimeError) as e:  # h5py: a damaged chunk, filter, header
+            raise ConvertError(f"episode {name}: cannot read it from {path} ({type(e).__name__}: "
+                               f"{str(e).splitlines()[0] if str(e) else 'no detail'}); the HDF5 file is damaged") from None
+
+    def _load(name: str) -> RawEpisode:
         with h5py.File(path, "r") as f:
             g = f["data"][name]
             if "obs" not in g:

@@ -487,3 +487,33 @@ def test_out_of_range_actions_are_clipped_and_bad_values_refused(episodes, tmp_p
     err = error_of(["--input", str(inp), "--format", "hdf5", "--annotations", str(ann), "--root", str(d / "out"),
                     "--repo-id", REPO], capsys)
     assert "episode demo_0" in err and ("0 frame" in err or "empty" in err), err
+
+
+def test_a_damaged_hdf5_is_a_one_line_error_or_a_conversion(episodes, tmp_path, capsys):
+    """Byte flips anywhere in the file: h5py's OSError from a damaged chunk or header becomes one line
+    naming the episode (or the file); a flip that hits no structure converts."""
+    clean, ann = write("hdf5", tmp_path, episodes)
+    data = bytearray(clean.read_bytes())
+    rng = np.random.default_rng(0)
+    outcomes = set()
+    for case in range(12):
+        bad = bytearray(data)
+        start = int(rng.integers(0, len(bad) - 64))
+        for i in range(start, start + 64):
+            bad[i] ^= 0xFF
+        inp = tmp_path / f"flip{case}.hdf5"
+        inp.write_bytes(bytes(bad))
+        ann_case = tmp_path / f"flip{case}.hdf5.annotations.json"
+        ann_case.write_text(ann.read_text())
+        argv = ["--input", str(inp), "--format", "hdf5", "--annotations", str(ann_case), "--root",
+                str(tmp_path / f"out{case}"), "--repo-id", REPO]
+        try:
+            main(argv)
+            outcomes.add("converted")
+        except SystemExit as e:
+            assert e.code == 2
+            lines = [x for x in capsys.readouterr().err.replace("\r", "\n").splitlines() if "forge-convert-real" in x]
+            assert len(lines) == 1 and lines[0].startswith("forge-convert-real: error: "), lines
+            assert not (tmp_path / f"out{case}").exists()
+            outcomes.add("error")
+    assert "error" in outcomes
