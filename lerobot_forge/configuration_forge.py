@@ -36,6 +36,9 @@ class ForgeConfig(PreTrainedConfig):
     `observation.environment_state`; docs/benchmark.md says how it departs from ATM) and
     `fm_affordance` (`fm` plus a per-tool affordance image through its own encoder, Appx. A)."""
 
+    # LeRobot's default (True) makes every lerobot-train command need a Hub repo: opt in with
+    # --policy.push_to_hub=true --policy.repo_id=USER/NAME
+    push_to_hub: bool = False
     stage: str = "keypoints"  # "keypoints": train System 2; "actions": train System 1 with System 2 frozen
     variant: str = "forge"  # "forge" | "fm" | "gt_keypoints" | "atm" | "fm_affordance"
     keypoint_model_path: str | None = None  # stage-1 pretrained_model folder (stage=actions, variant forge or atm)

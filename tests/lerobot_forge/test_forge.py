@@ -439,3 +439,15 @@ def test_forward_reduction_none_gives_one_loss_per_sample():
     fm = make("actions", variant="fm")
     with pytest.raises(KeyError, match="variant=fm conditions on observation.environment_state, which this batch lacks"):
         fm({k: v for k, v in batch().items() if k != "observation.environment_state"})
+
+
+def test_lerobot_train_commands_need_no_hub_repo(tiny_toolhit, tmp_path):
+    """LeRobot pushes policies by default and then demands --policy.repo_id; forge opts out, so the
+    documented commands run as printed (pushing stays one flag away)."""
+    assert ForgeConfig().push_to_hub is False
+    run([str(BIN / "lerobot-train"), f"--dataset.repo_id={REPO}", f"--dataset.root={tiny_toolhit}",
+         "--policy.type=forge", "--policy.stage=keypoints", "--policy.device=cpu", "--policy.hidden_dim=64",
+         "--policy.image_feature_dim=32", "--policy.keypoint_feature_dim=32", "--policy.num_blocks=1",
+         "--batch_size=2", "--steps=1", "--num_workers=0", "--wandb.enable=false",
+         f"--output_dir={tmp_path / 'run'}"], tmp_path)
+    assert (tmp_path / "run" / "checkpoints" / "last" / "pretrained_model" / "model.safetensors").exists()
