@@ -93,7 +93,15 @@ def annotation_for(annotations: dict[str, dict], name: str, image_hw: tuple[int,
         raise ConvertError(f"episode {name}: no annotation (the file has {sorted(annotations)[:5]}...); add "
                            f"\"{name}\" or a glob matching it")
     h, w = image_hw
-    out = {"tool": str(entry.get("tool") or "tool"), "task": entry.get("task")}
+    if not isinstance(entry, dict):
+        raise ConvertError(f"episode {name}: annotation {entry!r} is not an object with hit_point, target_point, tool")
+    tool = entry.get("tool", "tool")
+    if not isinstance(tool, str) or not tool.strip():
+        raise ConvertError(f"episode {name}: annotation tool {tool!r} is not a tool name (e.g. \"hammer\")")
+    task = entry.get("task")
+    if task is not None and not isinstance(task, str):
+        raise ConvertError(f"episode {name}: annotation task {task!r} is not a string")
+    out = {"tool": tool.strip(), "task": task}
     for key in ("hit_point", "target_point"):
         p = entry.get(key)
         if p is None:

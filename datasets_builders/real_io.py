@@ -127,7 +127,8 @@ def _list_hdf5(path: Path, camera: str, fps: float | None):
             raise ConvertError(f"--input {path}: no 'data' group (robomimic layout: data/demo_N/...)")
         if fps is None:
             try:
-                fps = float(json.loads(f["data"].attrs["env_args"])["env_kwargs"]["control_freq"])
+                fps = _valid_fps(json.loads(f["data"].attrs["env_args"])["env_kwargs"]["control_freq"],
+                                 f"--input {path}: env_args control_freq")
             except (KeyError, TypeError, ValueError, json.JSONDecodeError):
                 raise ConvertError(f"--input {path}: fps missing (no data.attrs['env_args'] with "
                                    f"env_kwargs.control_freq); pass --fps") from None
@@ -173,9 +174,12 @@ def list_folder(path: Path, camera: str, fps: float | None):
     info_fps = None
     if (path / "info.json").exists():
         try:
-            info_fps = json.loads((path / "info.json").read_text()).get("fps")
+            info = json.loads((path / "info.json").read_text())
         except json.JSONDecodeError as e:
             raise ConvertError(f"{path / 'info.json'} is not valid JSON ({e})") from None
+        info_fps = info.get("fps") if isinstance(info, dict) else None
+        if info_fps is not None:
+            info_fps = _valid_fps(info_fps, f"{path / 'info.json'}: fps")
     episodes = sorted(p for p in path.iterdir() if p.is_dir() and not p.name.startswith("."))
     if not episodes:
         raise ConvertError(f"--input {path} has no episode folders")
@@ -202,7 +206,8 @@ def list_folder(path: Path, camera: str, fps: float | None):
                 if np.any(dt <= 0):
                     raise ConvertError(f"episode {name}: field timestamp is not increasing")
                 if ep_fps is None:
-                    ep_fps = 1.0 / float(np.median(dt))
+                    ep_fps = _valid_fps(1.0 / float(np.median(dt)) if np.median(dt) > 0 else float("nan"),
+                                        f"episode {name}: fps from field timestamp")
                 elif abs(np.median(dt) * ep_fps - 1.0) > 0.1:
                     raise ConvertError(f"episode {name}: field timestamp steps {np.median(dt):.4f} s, not 1/fps "
                                        f"= {1 / ep_fps:.4f} s; fix --fps or info.json")
@@ -262,6 +267,17 @@ def list_lerobot(path: Path, camera: str, fps: float | None):
 LISTERS = {"hdf5": list_hdf5, "folder": list_folder, "lerobot": list_lerobot}
 
 
+def _valid_fps(value, where: str) -> float:
+    """A recording rate: a finite number > 0, Hz."""
+    try:
+        fps = float(value)
+    except (TypeError, ValueError):
+        raise ConvertError(f"{where} {value!r} is not a number (frames per second)") from None
+    if not (np.isfinite(fps) and fps > 0):
+        raise ConvertError(f"{where} {value!r}: must be a finite number > 0 (frames per second)")
+    return fps
+
+
 def open_input(fmt: str, path: Path, camera: str, fps: float | None):
     """-> (number of episodes, [(name, load)]): `load()` reads one episode, so a resumed run and
     the assembly read only what they need."""
@@ -269,8 +285,8 @@ def open_input(fmt: str, path: Path, camera: str, fps: float | None):
         raise ConvertError(f"--format {fmt!r}: choose one of {', '.join(FORMATS)}")
     if not Path(path).exists():
         raise ConvertError(f"--input {path} does not exist")
-    if fps is not None and fps <= 0:
-        raise ConvertError(f"--fps {fps:g}: must be > 0")
+    if fps is not None:
+        fps = _valid_fps(fps, "--fps")
     episodes = LISTERS[fmt](Path(path), camera, fps)
     return len(episodes), episodes
 

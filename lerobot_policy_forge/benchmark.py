@@ -465,6 +465,9 @@ def parse_args(argv=None):
     p.add_argument("--docs", type=Path, default=REPO / "docs" / "benchmark.md")
     p.add_argument("--figure", type=Path, default=REPO / "docs" / "figures" / "benchmark.png")
     args = p.parse_args(argv)
+    # absolute: lerobot-train and lerobot-eval run in the repository, not in the caller's folder
+    for name in ("dataset", "out", "results_dir", "docs", "figure"):
+        setattr(args, name, getattr(args, name).absolute())
     from lerobot_forge.presets import PRESETS
 
     try:

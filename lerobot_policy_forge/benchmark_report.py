@@ -122,9 +122,12 @@ def chart(tables: dict, figure: Path) -> None:
 
     panels = [(n, t) for n, t in tables.items() if t["methods"]]
     w_bar, gap, h, top, bottom, left = 46, 18, 300, 40, 110, 50
-    widths = [len(t["methods"]) * (w_bar + gap) + gap for _, t in panels] or [200]
-    img = np.full((h + top + bottom, left + sum(widths) + 20 * len(widths), 3), 255, np.uint8)
+    widths = [len(t["methods"]) * (w_bar + gap) + gap for _, t in panels]
+    img = np.full((h + top + bottom, max(left + sum(widths) + 20 * len(widths), 560), 3), 255, np.uint8)
     font = cv2.FONT_HERSHEY_SIMPLEX
+    if not panels:
+        cv2.putText(img, "no table run yet: forge-benchmark --table all", (left, top + h // 2), font, 0.6, (0, 0, 0), 1,
+                    cv2.LINE_AA)
 
     def y_of(rate: float) -> int:
         return int(top + h * (1 - rate))
