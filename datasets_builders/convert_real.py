@@ -95,7 +95,8 @@ def annotation_for(annotations: dict[str, dict], name: str, image_hw: tuple[int,
     h, w = image_hw
     if not isinstance(entry, dict):
         raise ConvertError(f"episode {name}: annotation {entry!r} is not an object with hit_point, target_point, tool")
-    tool = entry.get("tool", "tool")
+    tool = entry.get("tool")
+    tool = "tool" if tool is None else tool  # unnamed (the template's null): a generic name
     if not isinstance(tool, str) or not tool.strip():
         raise ConvertError(f"episode {name}: annotation tool {tool!r} is not a tool name (e.g. \"hammer\")")
     task = entry.get("task")

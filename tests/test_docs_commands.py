@@ -127,10 +127,11 @@ def readme_sandbox(tmp_path_factory):
 
 
 def run_page(page: str, sandbox: Path, base: Path | None = None) -> list[str]:
-    if base is not None:  # the data and checkpoints the README's commands made
-        for name in ("data", "runs"):
-            if (base / name).exists():
-                shutil.copytree(base / name, sandbox / name, dirs_exist_ok=True)
+    if base is not None:  # the ToolHit build and the checkpoints the README's commands made
+        for d in (base / "data").glob("toolhit*"):
+            shutil.copytree(d, sandbox / "data" / d.name)
+        if (base / "runs").exists():
+            shutil.copytree(base / "runs", sandbox / "runs")
         for f in base.glob("demos.hdf5*"):
             shutil.copy(f, sandbox / f.name)
     prepare(sandbox, page)
@@ -140,10 +141,9 @@ def run_page(page: str, sandbox: Path, base: Path | None = None) -> list[str]:
         reason = next((why for prefix, why in NOT_RUN.items() if cmd.startswith(prefix)), None)
         if reason:
             continue
-        if page != "README.md" and base is not None and cmd.startswith("lerobot-train") and "runs/stage1" in cmd:
-            shutil.rmtree(sandbox / "runs" / "stage1", ignore_errors=True)  # the page trains its own
-        if page != "README.md" and base is not None and cmd.startswith("lerobot-train") and "runs/stage2" in cmd:
-            shutil.rmtree(sandbox / "runs" / "stage2", ignore_errors=True)
+        out_dir = re.search(r"--output_dir=(\S+)", cmd)
+        if base is not None and cmd.startswith("lerobot-train") and out_dir:
+            shutil.rmtree(sandbox / out_dir.group(1), ignore_errors=True)  # the page trains its own
         proc = subprocess.run(tiny(cmd, sandbox), cwd=sandbox, env=env, capture_output=True, text=True, timeout=900)
         assert proc.returncode == 0, f"{page}: `{cmd}` failed:\n{proc.stdout[-2000:]}\n{proc.stderr[-3000:]}"
         after(cmd, sandbox)

@@ -187,7 +187,7 @@ def annotation_mutations(rng):
         path.write_text(rng.choice(["[]", "42", '"text"', "null", '{"episodes": []}']))
 
     def tool(data, ann):
-        options = [None, 3, "", ["book"]]
+        options = [3, "", ["book"], {"name": "book"}]
         ann["tool"] = options[int(rng.integers(len(options)))]
 
     return {"truncate": truncate, "type": edit(wrong_type), "outside": edit(outside), "nan": edit(nan),
