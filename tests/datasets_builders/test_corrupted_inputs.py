@@ -51,21 +51,30 @@ def outcome(fmt, inp, ann, root, capsys) -> str:
     return "converted"
 
 
+def truncate_file(path: Path, rng) -> None:
+    data = path.read_bytes()
+    path.write_bytes(data[: int(rng.integers(0, len(data)))])
+
+
+def flip_bytes(path: Path, rng, n: int = 32) -> None:
+    """XOR n consecutive bytes at a random place with random non-zero values."""
+    data = bytearray(path.read_bytes())
+    i = int(rng.integers(0, len(data) - n))
+    for j in range(i, i + n):
+        data[j] ^= int(rng.integers(1, 256))
+    path.write_bytes(bytes(data))
+
+
 def h5_mutations(rng):
     def fields(f):
         obs = f["data/demo_0/obs"]
         return [f"data/demo_0/obs/{k}" for k in obs if not k.endswith("_image")] + ["data/demo_0/actions"]
 
     def truncate(path):
-        data = path.read_bytes()
-        path.write_bytes(data[: int(rng.integers(0, len(data)))])
+        truncate_file(path, rng)
 
     def flip(path):
-        data = bytearray(path.read_bytes())
-        i = int(rng.integers(0, len(data) - 32))
-        for j in range(i, i + 32):
-            data[j] ^= int(rng.integers(1, 256))
-        path.write_bytes(bytes(data))
+        flip_bytes(path, rng)
 
     def with_file(edit):
         def run(path):
@@ -112,17 +121,10 @@ def folder_mutations(rng):
         return next(ep(path).glob("*.mp4"))
 
     def truncate(path):
-        v = video(path)
-        data = v.read_bytes()
-        v.write_bytes(data[: int(rng.integers(0, len(data)))])
+        truncate_file(video(path), rng)
 
     def flip(path):
-        v = video(path)
-        data = bytearray(v.read_bytes())
-        i = int(rng.integers(0, len(data) - 32))
-        for j in range(i, i + 32):
-            data[j] ^= int(rng.integers(1, 256))
-        v.write_bytes(bytes(data))
+        flip_bytes(video(path), rng)
 
     def no_video(path):
         video(path).unlink()
