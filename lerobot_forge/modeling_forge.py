@@ -342,8 +342,7 @@ class ForgePolicy(PreTrainedPolicy):
             self.last_keypoint_plan = plan_px.detach()
             if training:
                 plan_px = self._perturb(plan_px)
-        plan = self._norm_kp(plan_px[:, :, idx] if plan_px.shape[2] != len(idx) else plan_px)
-        parts = [plan.flatten(1)]
+        parts = [self._norm_kp(plan_px).flatten(1)]  # (B, H, len(idx), 2): System 2 predicts only idx
         if c.condition_current_keypoints:  # x_t: the observed keypoints of the current step
             parts.insert(0, kp_hist[:, -1, idx].flatten(1))
         if c.uses_env_state:
