@@ -70,7 +70,7 @@ class OracleKeypoints(gym.Wrapper):
         twin = type(u)(tool=u.tool, setting=u.setting, obs_type="agent_pos", observation_height=u.height,
                        observation_width=u.width, success_rule=u.judge.rule)
         rec = plan_episode(twin, seed)
-        obs, _ = twin.reset(seed=seed)
+        obs, _ = twin.reset(seed=seed)  # replay for the keypoints: ~1 % of the planning's time
         track = [obs["keypoints"]]
         for a in rec["actions"]:
             obs, *_ = twin.step(np.asarray(a, dtype=np.float32))
@@ -87,6 +87,9 @@ class OracleKeypoints(gym.Wrapper):
         return {**obs, "keypoints_future": future.reshape(-1)}
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        if options:
+            raise ValueError("--env.oracle_keypoints plans its demonstration from the seed alone; reset options "
+                             f"({sorted(options)}) would give the policy another episode's keypoints")
         obs, info = self.env.reset(seed=seed, options=options)
         self._track = self._plan(seed) if seed is not None else None
         self._t = 0
