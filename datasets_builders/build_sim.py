@@ -196,6 +196,7 @@ class SimBuilder:
         from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
         from lerobot.datasets.dataset_tools import split_dataset
+        from lerobot.utils.utils import SuppressProgressBars
 
         split_tmps = {name: p.with_name(p.name + ".tmp") for name, p in self.split_roots().items()}
         for stale in [self.tmp, self.tmp.with_name(self.tmp.name + "_splits"), *split_tmps.values()]:
@@ -235,7 +236,8 @@ class SimBuilder:
         # the split datasets, by LeRobot's own tool: each gets its episodes' aggregated statistics
         scratch = self.tmp.with_name(self.tmp.name + "_splits")
         full = LeRobotDataset(self.repo_id, root=self.tmp)
-        split_dataset(full, {name: eps for name, eps in split_episodes.items()}, output_dir=scratch)
+        with SuppressProgressBars():
+            split_dataset(full, {name: eps for name, eps in split_episodes.items()}, output_dir=scratch)
         for name, eps in split_episodes.items():
             own = [episodes_meta[i] | {"episode_index": j, "source_episode_index": i} for j, i in enumerate(eps)]
             (scratch / name / "meta" / "toolhit_episodes.jsonl").write_text("".join(json.dumps(e) + "\n" for e in own))
@@ -249,6 +251,8 @@ class SimBuilder:
         write_json_atomic(self.work / "manifest.json", {**old, **self.manifest, "complete": True})
 
     def _write_episode(self, ds, env: ToolHitEnv, rec: dict) -> None:
+        from lerobot.utils.utils import SuppressProgressBars
+
         obs, _ = env.reset(seed=rec["seed"])
         frames, info = [], {}
         for action in rec["actions"]:
@@ -280,7 +284,8 @@ class SimBuilder:
                 "target_pos": np.asarray(rec["target_pos"], dtype=np.float32),
                 "task": env.task_description,
             })
-        ds.save_episode()
+        with SuppressProgressBars():  # LeRobot's own switch for the datasets "Map:" bar of every episode
+            ds.save_episode()
 
     # ------------------------------------------------------------------ hub
     def push_to_hub(self, private: bool = False) -> None:

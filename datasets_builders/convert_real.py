@@ -295,6 +295,7 @@ class RealConverter:
     # ------------------------------------------------------------------ phase 2: assemble
     def assemble(self, episodes) -> None:
         from lerobot.datasets.lerobot_dataset import LeRobotDataset
+        from lerobot.utils.utils import SuppressProgressBars
 
         if self.tmp.exists():
             shutil.rmtree(self.tmp)  # a killed assembly: redo it from the cached keypoints
@@ -347,7 +348,8 @@ class RealConverter:
                         "setting": np.array([ann["pattern"]]),
                         "task": task,
                     })
-                ds.save_episode()
+                with SuppressProgressBars():  # LeRobot's switch for the per-episode datasets bar
+                    ds.save_episode()
         finally:
             if ds is not None:
                 ds.finalize()

@@ -14,6 +14,10 @@ import numpy as np
 
 from gym_toolhit.toolhit import ENV_STATE_DIM, N_KEYPOINTS
 
+# the SVT-AV1 encoder LeRobot writes videos with prints a ~20-line banner per episode at its default
+# level; 1 keeps its errors (set SVT_LOG=3 to see it again)
+os.environ.setdefault("SVT_LOG", "1")
+
 HORIZON = 8  # H: future keypoint frames per sample (FORGE System 2's prediction window)
 
 BUILD_FORMAT = 2  # 2: boundary hitting points, strict scoring, flat keypoint features, split datasets
