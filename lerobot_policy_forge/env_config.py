@@ -87,9 +87,10 @@ class OracleKeypoints(gym.Wrapper):
         return {**obs, "keypoints_future": future.reshape(-1)}
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
-        if options:
-            raise ValueError("--env.oracle_keypoints plans its demonstration from the seed alone; reset options "
-                             f"({sorted(options)}) would give the policy another episode's keypoints")
+        chosen = sorted(set(options or {}) & {"hit_index", "target_xy"})  # ToolHit's own episode choices
+        if chosen:
+            raise ValueError(f"--env.oracle_keypoints plans its demonstration from the seed alone; reset options "
+                             f"{chosen} would give the policy another episode's keypoints")
         obs, info = self.env.reset(seed=seed, options=options)
         self._track = self._plan(seed) if seed is not None else None
         self._t = 0

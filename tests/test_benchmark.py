@@ -147,5 +147,7 @@ def test_oracle_keypoints_are_the_same_seeds_mppi_demonstration():
         current.append(obs["keypoints"])
     for t in range(len(current) - 1):
         assert np.allclose(futures[t][0], current[t + 1], atol=1e-4)
-    unseeded, _ = env.reset()
+    unseeded, _ = env.reset(options={"lerobot_new_rollout": True})  # LeRobot's own options pass
     assert np.allclose(unseeded["keypoints_future"].reshape(8, 14), unseeded["keypoints"][None])
+    with pytest.raises(ValueError, match=r"from the seed alone; reset options \['hit_index'\]"):
+        env.reset(seed=1234, options={"hit_index": 3})
