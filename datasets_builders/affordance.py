@@ -19,12 +19,10 @@ import imageio.v3 as iio
 
 from gym_toolhit import TOOLS
 from gym_toolhit.affordance import affordance_image
-from gym_toolhit.tools import TOOL_SPECS
+from gym_toolhit.tools import task_description
 
 
-def task_string(tool: str) -> str:
-    """The task string of ToolHit's env and of forge-build-sim's episodes for `tool`."""
-    return f"Strike the red target cube with the marked hitting point of the {TOOL_SPECS[tool].description}."
+task_string = task_description  # ToolHit's task string for a tool (the env's and the datasets')
 
 
 def write_affordance_dir(out: Path, size: int = 128, tools=TOOLS) -> Path:

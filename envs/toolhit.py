@@ -33,7 +33,7 @@ from .hitpoints import boundary_table, hit_point_local, sample_hit
 from .keypoints import N_KEYPOINTS, N_TOOL_KEYPOINTS
 from .scene import GROUP_PANDA_COLLISION, GROUP_PANDA_VISUAL, GROUP_SCENE, build_model
 from .scoring import RULES, StrikeJudge
-from .tools import TOOL_SPECS, TOOLS
+from .tools import TOOL_SPECS, TOOLS, task_description
 
 SETTINGS = (1, 2, 3)
 AGENT_POS_DIM = 23
@@ -131,9 +131,7 @@ class ToolHitEnv(gym.Env):
         # constructed directly, the env truncates itself only if given a limit
         self._max_episode_steps = max_episode_steps
         self.task = f"{tool}_setting{setting}"
-        self.task_description = (
-            f"Strike the red target cube with the marked hitting point of the {self.spec_tool.description}."
-        )
+        self.task_description = task_description(tool)
 
         self.model = build_model(self.spec_tool)
         # the offscreen framebuffer (640 x 480 by default) must hold the requested image

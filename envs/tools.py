@@ -172,3 +172,8 @@ TOOL_SPECS: dict[str, ToolSpec] = {
         "block",
     ),
 }
+
+
+def task_description(tool: str) -> str:
+    """The task string of a ToolHit episode with `tool` (the env's and the datasets' `task`)."""
+    return f"Strike the red target cube with the marked hitting point of the {TOOL_SPECS[tool].description}."
