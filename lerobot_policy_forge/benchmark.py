@@ -241,14 +241,14 @@ def train(run: Run, args) -> None:
             shutil.rmtree(run_dir)  # killed before its first checkpoint: nothing to keep
         print(f"  {run.name}: training {args.steps} steps (log {log})", flush=True)
         repo_id, root = dataset_of(run.data, args)
-        decay = [f"--policy.scheduler_decay_steps={args.steps}"] if "--policy.type=forge" in run.flags else []
+        sized = [f"--policy.scheduler_decay_steps={args.steps}"] if "--policy.type=forge" in run.flags else []
         if "--policy.type=diffusion" in run.flags:
             info = json.loads((root / "meta" / "info.json").read_text())
             side = min(info["features"]["observation.images.agentview"]["shape"][:2])
             crop = int(round(side * 7 / 8))
-            decay.append(f"--policy.crop_shape=[{crop},{crop}]")
+            sized.append(f"--policy.crop_shape=[{crop},{crop}]")
         cmd = [str(BIN / "lerobot-train"), f"--dataset.repo_id={repo_id}", f"--dataset.root={root}", *run.flags,
-               *decay, f"--steps={args.steps}", f"--batch_size={args.batch_size}",
+               *sized, f"--steps={args.steps}", f"--batch_size={args.batch_size}",
                f"--save_freq={min(args.save_freq, args.steps)}", f"--log_freq={args.log_freq}",
                f"--policy.device={args.device}", "--policy.push_to_hub=false", "--wandb.enable=false",
                f"--num_workers={args.num_workers}", f"--seed={args.train_seed}", f"--output_dir={run_dir}"]
