@@ -37,13 +37,14 @@ import numpy as np
 from tqdm import tqdm
 
 from gym_toolhit import SETTINGS, TOOLS, ToolHitEnv
-from gym_toolhit.toolhit import AGENT_POS_DIM
+from gym_toolhit.toolhit import AGENT_POS_DIM, STATE_NAMES
 
 # HORIZON, KEYPOINT_NAMES, PAPER_URL: re-exported for the callers that import them from here
 from .dataset_format import (ACTION_FEATURE, BUILD_FORMAT, BUILD_META, ENV_STATE_FEATURE, HORIZON,  # noqa: F401
                              KEYPOINT_NAMES, PAPER_URL, BuildError, check_resumable, future_keypoints,
                              keypoint_features, paper_card, replace_dir, write_json_atomic)
 from .mppi import MPPIConfig, MPPIPlanner, plan_episode
+from .quiet import progress_bars_off, quiet
 
 SEEN_TOOLS = ("hammer", "tobject", "pickaxe", "mustard")  # stage-2 (action) training tools, Sec. 4.1
 UNSEEN_TOOLS = ("scoop", "shoe", "book")  # held out (Sec. 4.1)
@@ -55,7 +56,7 @@ def features(image_size: int) -> dict:
         "observation.images.agentview": {
             "dtype": "video", "shape": (image_size, image_size, 3), "names": ["height", "width", "channels"],
         },
-        "observation.state": {"dtype": "float32", "shape": (AGENT_POS_DIM,), "names": None},
+        "observation.state": {"dtype": "float32", "shape": (AGENT_POS_DIM,), "names": STATE_NAMES},
         # the initial (first-frame) hitting and target points, pixels: what every method is told
         "observation.environment_state": ENV_STATE_FEATURE,
         **keypoint_features(),
@@ -196,7 +197,6 @@ class SimBuilder:
         from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
         from lerobot.datasets.dataset_tools import split_dataset
-        from lerobot.utils.utils import SuppressProgressBars
 
         split_tmps = {name: p.with_name(p.name + ".tmp") for name, p in self.split_roots().items()}
         for stale in [self.tmp, self.tmp.with_name(self.tmp.name + "_splits"), *split_tmps.values()]:
@@ -236,7 +236,7 @@ class SimBuilder:
         # the split datasets, by LeRobot's own tool: each gets its episodes' aggregated statistics
         scratch = self.tmp.with_name(self.tmp.name + "_splits")
         full = LeRobotDataset(self.repo_id, root=self.tmp)
-        with SuppressProgressBars():
+        with progress_bars_off():
             split_dataset(full, {name: eps for name, eps in split_episodes.items()}, output_dir=scratch)
         for name, eps in split_episodes.items():
             own = [episodes_meta[i] | {"episode_index": j, "source_episode_index": i} for j, i in enumerate(eps)]
@@ -251,8 +251,6 @@ class SimBuilder:
         write_json_atomic(self.work / "manifest.json", {**old, **self.manifest, "complete": True})
 
     def _write_episode(self, ds, env: ToolHitEnv, rec: dict) -> None:
-        from lerobot.utils.utils import SuppressProgressBars
-
         obs, _ = env.reset(seed=rec["seed"])
         frames, info = [], {}
         for action in rec["actions"]:
@@ -284,7 +282,7 @@ class SimBuilder:
                 "target_pos": np.asarray(rec["target_pos"], dtype=np.float32),
                 "task": env.task_description,
             })
-        with SuppressProgressBars():  # LeRobot's own switch for the datasets "Map:" bar of every episode
+        with progress_bars_off():  # LeRobot's own switch for the datasets "Map:" bar of every episode
             ds.save_episode()
 
     # ------------------------------------------------------------------ hub
@@ -361,7 +359,9 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--mppi-noise", type=float, default=d.noise)
     p.add_argument("--mppi-threads", type=int, default=d.nthread,
                    help="threads for MPPI's batched rollouts (speed only: the demos are the same)")
+    p.add_argument("--verbose", action="store_true", help="the libraries' own logs too (SVT-AV1, torchcodec, datasets)")
     args = p.parse_args(argv)
+    quiet(args.verbose)
     try:
         tools = _parse_list(args.tools, TOOLS, "tools")
         settings = _parse_list(args.settings, SETTINGS, "settings", cast=int)

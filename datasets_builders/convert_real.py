@@ -39,6 +39,7 @@ from gym_toolhit import TOOLS
 from .dataset_format import (ACTION_FEATURE, BUILD_META, ENV_STATE_FEATURE, BuildError, check_resumable, future_keypoints,
                              keypoint_features, paper_card, replace_dir, write_json_atomic)
 from .keypoints2d import CoTracker, LKTracker, ModelLoadError, Sam2Masker, grabcut_mask, tool_keypoints
+from .quiet import progress_bars_off, quiet
 from .real_io import DEFAULT_STATE_KEYS, FORMATS, ConvertError, RawEpisode, clipped_count, open_input, state_and_actions
 
 BUILD_FORMAT = 1
@@ -295,7 +296,6 @@ class RealConverter:
     # ------------------------------------------------------------------ phase 2: assemble
     def assemble(self, episodes) -> None:
         from lerobot.datasets.lerobot_dataset import LeRobotDataset
-        from lerobot.utils.utils import SuppressProgressBars
 
         if self.tmp.exists():
             shutil.rmtree(self.tmp)  # a killed assembly: redo it from the cached keypoints
@@ -348,7 +348,7 @@ class RealConverter:
                         "setting": np.array([ann["pattern"]]),
                         "task": task,
                     })
-                with SuppressProgressBars():  # LeRobot's switch for the per-episode datasets bar
+                with progress_bars_off():  # LeRobot's switch for the per-episode datasets bar
                     ds.save_episode()
         finally:
             if ds is not None:
@@ -482,7 +482,9 @@ def main(argv: list[str] | None = None) -> None:
                                                         "as forge-build-sim, so the two merge")
     p.add_argument("--push-to-hub", action="store_true", help="upload the finished dataset with a dataset card")
     p.add_argument("--private", action="store_true", help="with --push-to-hub: a private repository")
+    p.add_argument("--verbose", action="store_true", help="the libraries' own logs too (SVT-AV1, torchcodec, datasets)")
     args = p.parse_args(argv)
+    quiet(args.verbose)
     try:
         n, episodes = open_input(args.format, args.input, args.camera, args.fps)
         if args.first_frames:

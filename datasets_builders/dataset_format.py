@@ -14,9 +14,7 @@ import numpy as np
 
 from gym_toolhit.toolhit import ENV_STATE_DIM, N_KEYPOINTS
 
-# the SVT-AV1 encoder LeRobot writes videos with prints a ~20-line banner per episode at its default
-# level; 1 keeps its errors (set SVT_LOG=3 to see it again)
-os.environ.setdefault("SVT_LOG", "1")
+from . import quiet as _quiet  # noqa: F401  (the quiet defaults: SVT-AV1's banner, torchcodec's traceback)
 
 HORIZON = 8  # H: future keypoint frames per sample (FORGE System 2's prediction window)
 

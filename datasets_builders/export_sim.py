@@ -27,6 +27,7 @@ from gym_toolhit import TOOLS, ToolHitEnv
 from gym_toolhit.camera import focal_px
 from gym_toolhit.hitpoints import nearest_hit
 from gym_toolhit.scripted import ScriptedStriker
+from gym_toolhit.toolhit import STATE_NAMES
 
 from .real_io import FORMATS
 
@@ -261,7 +262,7 @@ def write_lerobot(root: Path, episodes: list[SimEpisode], repo_id: str = "local/
                                features={
                                    f"observation.images.{camera}": {"dtype": "video", "shape": (h, w, 3),
                                                                     "names": ["height", "width", "channels"]},
-                                   "observation.state": {"dtype": "float32", "shape": (23,), "names": None},
+                                   "observation.state": {"dtype": "float32", "shape": (23,), "names": STATE_NAMES},
                                    "action": {"dtype": "float32", "shape": (7,), "names": None},
                                })
     try:

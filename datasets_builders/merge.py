@@ -28,6 +28,7 @@ import numpy as np
 from gym_toolhit import TOOLS
 
 from .dataset_format import BuildError
+from .quiet import progress_bars_off, quiet
 
 # LeRobot's own per-frame columns, written by its writer itself
 _AUTO = {"timestamp", "frame_index", "episode_index", "index", "task_index"}
@@ -86,13 +87,15 @@ def merge(inputs: list[Path], root: Path, repo_id: str) -> dict:
             add = {"tool_index": (values, {k: v for k, v in m.features["tool_index"].items() if k != "info"})}
             remove.append("tool_index")
         if remove or add:  # LeRobot's own feature editing, into a scratch copy
-            ds = modify_features(ds, add_features=add or None, remove_features=remove or None,
-                                 output_dir=tmp / f"input_{n}", repo_id=f"{m.repo_id}_{n}")
+            with progress_bars_off():
+                ds = modify_features(ds, add_features=add or None, remove_features=remove or None,
+                                     output_dir=tmp / f"input_{n}", repo_id=f"{m.repo_id}_{n}")
         parts.append(ds)
         sources.append({"root": str(Path(p).resolve()), "episodes": [start, start + m.total_episodes]})
         start += m.total_episodes
     out = tmp / "merged"
-    merge_datasets(parts, output_repo_id=repo_id, output_dir=out)
+    with progress_bars_off():
+        merge_datasets(parts, output_repo_id=repo_id, output_dir=out)
     summary = {"sources": sources, "tools": tools, "dropped_features": dropped}
     (out / "meta" / "forge_merge.json").write_text(json.dumps(summary, indent=1))
     os.replace(out, root)
@@ -105,7 +108,9 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--inputs", required=True, help="comma list of dataset roots, merged in this order")
     p.add_argument("--root", type=Path, required=True, help="output dataset folder (must not exist)")
     p.add_argument("--repo-id", required=True, help="USER/NAME of the output dataset")
+    p.add_argument("--verbose", action="store_true", help="the libraries' own logs too (SVT-AV1, torchcodec, datasets)")
     args = p.parse_args(argv)
+    quiet(args.verbose)
     try:
         inputs = [Path(x) for x in args.inputs.split(",") if x]
         if len(inputs) < 2:

@@ -29,6 +29,7 @@ import numpy as np
 from gymnasium import spaces
 
 from . import keypoints as kp
+from .camera import project
 from .hitpoints import boundary_table, hit_point_local, sample_hit
 from .keypoints import N_KEYPOINTS, N_TOOL_KEYPOINTS
 from .scene import GROUP_PANDA_COLLISION, GROUP_PANDA_VISUAL, GROUP_SCENE, build_model
@@ -37,6 +38,10 @@ from .tools import TOOL_SPECS, TOOLS, task_description
 
 SETTINGS = (1, 2, 3)
 AGENT_POS_DIM = 23
+# the names of agent_pos's numbers (observation.state's `names` in every FORGE dataset)
+STATE_NAMES = ([f"joint{i}_pos" for i in range(1, 8)] + [f"joint{i}_vel" for i in range(1, 8)]
+               + ["grip_x", "grip_y", "grip_z", "grip_qw", "grip_qx", "grip_qy", "grip_qz", "finger_left", "finger_right"])
+assert len(STATE_NAMES) == AGENT_POS_DIM
 ENV_STATE_DIM = 4  # environment_state: first-frame hitting and target points, pixels
 ARM_HOME = np.array([0.0, 0.2, 0.0, -2.2, 0.0, 0.85, 0.785])  # IK seed, radians
 
@@ -101,6 +106,8 @@ class ToolHitEnv(gym.Env):
         visual_meshes: bool = False,
         max_episode_steps: int | None = None,
         success_rule: str = "strict",
+        visualization_height: int = 256,
+        visualization_width: int = 256,
     ):
         if not isinstance(tool, str) or tool not in TOOL_SPECS:
             raise ValueError(f"unknown tool {tool!r}: choose one of {', '.join(TOOLS)}")
@@ -112,10 +119,13 @@ class ToolHitEnv(gym.Env):
             raise ValueError(f"unknown render_mode {render_mode!r}: ToolHit renders only 'rgb_array'")
         if observation_height < 16 or observation_width < 16:
             raise ValueError("observation_height and observation_width must be >= 16 pixels")
+        if visualization_height < 16 or visualization_width < 16:
+            raise ValueError("visualization_height and visualization_width must be >= 16 pixels")
         self._init_kwargs = dict(
             tool=tool, setting=setting, obs_type=obs_type, observation_height=observation_height,
             observation_width=observation_width, render_mode=render_mode, visual_meshes=visual_meshes,
             max_episode_steps=max_episode_steps, success_rule=success_rule,
+            visualization_height=visualization_height, visualization_width=visualization_width,
         )
         if success_rule not in RULES:
             raise ValueError(f"unknown success_rule {success_rule!r}: choose one of {', '.join(RULES)} "
@@ -126,6 +136,10 @@ class ToolHitEnv(gym.Env):
         self.obs_type = obs_type
         self.render_mode = render_mode
         self.height, self.width = observation_height, observation_width
+        # env.render() (what lerobot-eval records): LeRobot's visualization_width/height convention
+        self.vis_height, self.vis_width = visualization_height, visualization_width
+        self._plan: np.ndarray | None = None  # (H, K, 2) observation pixels, set_plan()
+        self._plan_points: list[int] | None = None
         self.spec_tool = TOOL_SPECS[tool]
         # gym.make wraps the env in TimeLimit (max_episode_steps at registration, or gym.make's own);
         # constructed directly, the env truncates itself only if given a limit
@@ -136,7 +150,8 @@ class ToolHitEnv(gym.Env):
         self.model = build_model(self.spec_tool)
         # the offscreen framebuffer (640 x 480 by default) must hold the requested image
         vis = self.model.vis.global_
-        vis.offwidth, vis.offheight = max(vis.offwidth, self.width), max(vis.offheight, self.height)
+        vis.offwidth = max(vis.offwidth, self.width, self.vis_width)
+        vis.offheight = max(vis.offheight, self.height, self.vis_height)
         self.data = mujoco.MjData(self.model)
         self._n_substeps = int(round(self.cfg["ctrl_dt"] / self.model.opt.timestep))
         self._lookup_ids()
@@ -146,6 +161,7 @@ class ToolHitEnv(gym.Env):
         self._scene_option.geomgroup[GROUP_PANDA_VISUAL if visual_meshes else GROUP_PANDA_COLLISION] = 1
         self._ray_groups = np.array(self._scene_option.geomgroup, dtype=np.uint8)
         self._renderer: mujoco.Renderer | None = None
+        self._vis_renderer: mujoco.Renderer | None = None
         self.judge = StrikeJudge(self._is_tool_geom, self.pad_geoms, self.target_geom, self.cfg, success_rule)
         self.hit_table = boundary_table(self.spec_tool)  # rows [x, z, strike pitch, weight], tool frame
         self._start_q, self._tool_in_site = self._start_configuration()
@@ -347,14 +363,38 @@ class ToolHitEnv(gym.Env):
         return obs, float(success), terminated, truncated, self._info(success, dropped, wrong_contact)
 
     def render(self):
+        """The camera at (visualization_height, visualization_width) with the designated hitting point (blue
+        ring), the target (red ring) and, after set_plan(), a keypoint plan drawn: what lerobot-eval's
+        videos show. Observations are rendered separately, at the observation size, with nothing drawn."""
         if self.render_mode != "rgb_array":
             return None
-        return self._render_rgb()
+        from .overlay import draw_overlay, to_visualization_pixels
+
+        if self._vis_renderer is None:
+            self._vis_renderer = self._new_renderer(self.vis_height, self.vis_width)
+        self._vis_renderer.update_scene(self.data, camera=self.cam_id, scene_option=self._scene_option)
+        frame = self._vis_renderer.render().copy()
+        pts = kp.keypoints_world(self)[:2]
+        px, depth = project(self.model, self.data, self.cam_id, pts, self.vis_height, self.vis_width)
+        plan = None
+        if self._plan is not None:
+            plan = to_visualization_pixels(self._plan, (self.height, self.width), (self.vis_height, self.vis_width))
+        return draw_overlay(frame, hit=px[0] if depth[0] > 0 else None, target=px[1] if depth[1] > 0 else None,
+                            plan=plan, plan_points=self._plan_points)
+
+    def set_plan(self, plan: np.ndarray | None, points: list[int] | None = None) -> None:
+        """A keypoint plan (H, K, 2) in observation pixels for render() to draw (None clears it); `points`:
+        which of the 7 keypoints its K tracks are (all 7 by default; the 5 tool points for the atm variant)."""
+        self._plan = None if plan is None else np.asarray(plan, dtype=np.float32).reshape(-1, len(points or
+                                                                                                  range(N_KEYPOINTS)), 2)
+        self._plan_points = points
 
     def close(self):
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
+        for name in ("_renderer", "_vis_renderer"):
+            r = getattr(self, name, None)
+            if r is not None:
+                r.close()
+                setattr(self, name, None)
 
     # ------------------------------------------------------------------ control
     def _apply_action(self, action: np.ndarray) -> None:
@@ -416,12 +456,16 @@ class ToolHitEnv(gym.Env):
         }
 
     # ------------------------------------------------------------------ rendering
+    def _new_renderer(self, height: int, width: int) -> mujoco.Renderer:
+        r = mujoco.Renderer(self.model, height, width)
+        r.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = False
+        r.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = False
+        r.scene.flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = False
+        return r
+
     def _get_renderer(self) -> mujoco.Renderer:
         if self._renderer is None:
-            self._renderer = mujoco.Renderer(self.model, self.height, self.width)
-            self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = False
-            self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = False
-            self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = False
+            self._renderer = self._new_renderer(self.height, self.width)
         return self._renderer
 
     def _render_rgb(self) -> np.ndarray:

@@ -190,6 +190,7 @@ class ForgePolicy(PreTrainedPolicy):
                 self._load_keypoint_model(Path(config.keypoint_model_path))
             self.keypoint_flow.requires_grad_(False)
             self.keypoint_flow.eval()
+        self._dataset_meta = kwargs.get("dataset_meta")  # lerobot-train's dataset: named in the model card
         self.last_keypoint_plan: Tensor | None = None  # (B, H, K, 2) pixels, from the last System 2 call
         self._plan_cache: Tensor | None = None  # (N, H, K, 2) pixels by dataset index (stage-2 training only)
         self._plan_uses: Tensor | None = None  # (N,) reuses left per cached plan
@@ -257,6 +258,63 @@ class ForgePolicy(PreTrainedPolicy):
 
     def get_optim_params(self) -> list:
         return [p for p in self.parameters() if p.requires_grad]
+
+    # ------------------------------------------------------------------ model card
+    def _save_pretrained(self, save_directory: Path, state_dict: dict[str, Tensor] | None = None) -> None:
+        """LeRobot's save, plus README.md: FORGE's model card (what it is, which stage, data, how to run it)."""
+        super()._save_pretrained(save_directory, state_dict)
+        card = self.generate_model_card(None, self.config.type, self.config.license, self.config.tags,
+                                        dataset_meta=self._dataset_meta, policy_path=str(save_directory))
+        card.save(str(Path(save_directory) / "README.md"))
+
+    def generate_model_card(self, dataset_repo_id, model_type, license, tags, cfg=None, dataset_meta=None,
+                            policy_path: str | None = None):
+        """FORGE's card (lerobot_forge/templates), used by save_pretrained and by LeRobot's push_model_to_hub;
+        filled with LeRobot's own card context (training budget, dataset) where it is known."""
+        from huggingface_hub import ModelCard, ModelCardData
+        from lerobot.policies.pretrained import _build_card_context
+
+        from .citation import BIBTEX, PAPER_URL
+
+        meta = dataset_meta if dataset_meta is not None else self._dataset_meta
+        repo = dataset_repo_id or (meta.repo_id if meta is not None else None)
+        context = _build_card_context(cfg, meta, self.config.input_features, self.config.output_features)
+        if context["dataset"] is not None and meta is not None and getattr(meta, "root", None) is not None:
+            context["dataset"]["root"] = str(meta.root)
+        tools = []
+        if meta is not None:
+            try:
+                from gym_toolhit.tools import TOOLS, task_description
+
+                tasks = {str(t) for t in meta.tasks.index}
+                tools = [t for t in TOOLS if task_description(t) in tasks]
+            except ImportError:  # a machine without MuJoCo: the task strings are in the dataset section
+                pass
+        unseen = [t for t in ("scoop", "shoe", "book") if t not in tools]
+        split = None
+        if tools and self.config.stage == "actions":
+            split = f"seen tools; evaluate on the unseen {', '.join(unseen)}" if unseen else "all tools"
+        elif tools:
+            split = "action-free keypoints of every tool" if len(tools) == 7 else "action-free keypoints"
+        variants = {"fm": "System 1 alone, told the initial hitting and target points (the paper's FM baseline)",
+                    "gt_keypoints": "System 1 on pre-extracted keypoint trajectories (Tab. 2's oracle)",
+                    "atm": "an ATM-style track predictor on the 5 tool points, no hitting or target point",
+                    "fm_affordance": "System 1 with a per-tool affordance image (Tab. 2)"}
+        stage = self.config.stage
+        card_data = ModelCardData(license=license or "apache-2.0", library_name="lerobot", pipeline_tag="robotics",
+                                  tags=sorted(set(tags or []) | {"robotics", "lerobot", "forge", "tool-use"}),
+                                  model_name="forge", datasets=repo)
+        template = (Path(__file__).parent / "templates" / "forge_modelcard_template.md").read_text()
+        return ModelCard.from_template(
+            card_data, template_str=template, **context, stage=stage, variant=self.config.variant,
+            stage_name="stage 1: System 2, keypoint trajectories" if stage == "keypoints" else
+            "stage 2: System 1, actions", variant_text=variants.get(self.config.variant, ""),
+            has_system2=self.config.has_system2, condition_current_keypoints=self.config.condition_current_keypoints,
+            image_size=list(self.config.image_size), n_obs_steps=self.config.n_obs_steps, horizon=self.config.horizon,
+            n_action_steps=self.config.n_action_steps, license=license or "apache-2.0", tools=tools, split=split,
+            policy_repo_id=getattr(self.config, "repo_id", None),
+            policy_path=getattr(self.config, "repo_id", None) or policy_path or "<pretrained_model folder>",
+            citation=BIBTEX, paper_url=PAPER_URL)
 
     def reset(self):
         self._queues = {OBS_STATE: deque(maxlen=self.config.n_obs_steps), OBS_KEYPOINTS: deque(maxlen=self.config.n_obs_steps)}

@@ -55,7 +55,11 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--train-steps", type=int, default=200, help="lerobot-train steps per stage")
     p.add_argument("--eval-tool", default="scoop", help="unseen tool for lerobot-eval")
     p.add_argument("--eval-episodes", type=int, default=2, help="lerobot-eval episodes (setting 1)")
+    p.add_argument("--verbose", action="store_true", help="the libraries' own logs too (the CLIs' logs are files)")
     args = p.parse_args(argv)
+    from forge_datasets.quiet import quiet
+
+    quiet(args.verbose)
     if args.seeds < 1:
         p.error("--seeds must be >= 1")
     from forge_datasets.build_sim import BuildError, SimBuilder, _parse_list

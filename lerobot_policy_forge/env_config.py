@@ -124,6 +124,9 @@ class ToolHitEnvConfig(EnvConfig):
     observation_height: int = 128  # agentview image, pixels
     observation_width: int = 128  # agentview image, pixels
     render_mode: str = "rgb_array"
+    # env.render(), what lerobot-eval's videos record: this size, with the hitting point and target drawn
+    visualization_width: int = 256
+    visualization_height: int = 256
     visual_meshes: bool = False  # render the Panda's full visual meshes (slower) instead of its collision meshes
     success_rule: str = "strict"  # the paper's scoring; "any_contact" is looser (docs/env.md), not for results
     # add observation.keypoints_future from an MPPI demonstration planned from each episode's seed
@@ -151,6 +154,8 @@ class ToolHitEnvConfig(EnvConfig):
             raise ValueError(f"env.settings: unknown setting(s) {bad_settings or '[]'}; choose from {list(SETTINGS)}")
         if self.obs_type not in ("pixels_agent_pos", "agent_pos"):
             raise ValueError(f"env.obs_type: {self.obs_type!r}; choose 'pixels_agent_pos' or 'agent_pos'")
+        if min(self.visualization_width, self.visualization_height) < 16:
+            raise ValueError("env.visualization_width/height must be >= 16 pixels (the recorded videos' size)")
         if self.episode_length < 1:
             raise ValueError(f"env.episode_length must be >= 1, got {self.episode_length}")
         if self.success_rule not in RULES:
@@ -176,6 +181,8 @@ class ToolHitEnvConfig(EnvConfig):
             "render_mode": self.render_mode,
             "observation_height": self.observation_height,
             "observation_width": self.observation_width,
+            "visualization_height": self.visualization_height,
+            "visualization_width": self.visualization_width,
             "visual_meshes": self.visual_meshes,
             "success_rule": self.success_rule,
             "max_episode_steps": self.episode_length,  # consumed by gym.make (TimeLimit)

@@ -132,7 +132,11 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--steps", type=int, default=200)
     p.add_argument("--out", type=Path, default=Path("outputs/keypoint_plan.mp4"))
+    p.add_argument("--verbose", action="store_true", help="the libraries' own logs too")
     args = p.parse_args(argv)
+    from forge_datasets.quiet import quiet
+
+    quiet(args.verbose)
     check_args(p, args)
     res = run(args.policy_path, args.tool, args.setting, args.seed, args.out, args.steps)
     print(f"{args.tool} setting {args.setting} seed {args.seed}: success={res['success']} after {res['steps']} steps; "

@@ -63,8 +63,8 @@ def test_check_env_determinism_pickle_render(tool, setting):
         b, *_ = clone.step(action)
         assert_obs_equal(a, b)
 
-    frame = env.render()
-    assert frame.shape == (64, 64, 3) and frame.dtype == np.uint8 and frame.std() > 5
+    frame = env.render()  # what lerobot-eval records: the visualization size (256 by default), points drawn
+    assert frame.shape == (256, 256, 3) and frame.dtype == np.uint8 and frame.std() > 5
     assert env.unwrapped.metadata["render_fps"] == 20
     env.close(), other.close(), clone.close()
 
@@ -369,3 +369,35 @@ def test_tool_specs_fit_the_panda_hand(tool):
     fingers = env.data.qpos[env.finger_qadr]
     np.testing.assert_allclose(fingers, spec.grip_half_width, atol=0.004)  # squeezing the grasp region
     assert env._tool_touches_fingers()
+
+
+def test_render_is_visualization_sized_with_the_points_drawn():
+    from gym_toolhit import keypoints as K
+    from gym_toolhit.camera import project
+    from gym_toolhit.overlay import HIT, to_visualization_pixels
+
+    env = ToolHitEnv(tool="scoop", setting=2, observation_height=96, observation_width=128,
+                     visualization_height=240, visualization_width=320)
+    obs, _ = env.reset(seed=3)
+    frame = env.render()
+    assert frame.shape == (240, 320, 3) and obs["pixels"]["agentview"].shape == (96, 128, 3)
+    # the observation's keypoints, carried to the visualization image, are where the camera sees the points
+    px, _ = project(env.model, env.data, env.cam_id, K.keypoints_world(env)[:2], 240, 320)
+    np.testing.assert_allclose(to_visualization_pixels(obs["keypoints"][:2], (96, 128), (240, 320)), px, atol=1e-3)
+    # a blue ring around the hitting point: some pixel on it has the hitting-point colour
+    x, y = np.round(px[0]).astype(int)
+    r = max(3, 240 // 48)
+    ring = frame[y - r - 1 : y + r + 2, x - r - 1 : x + r + 2].reshape(-1, 3).astype(int)
+    assert np.min(np.abs(ring - np.array(HIT)).sum(axis=1)) < 60
+    # nothing is drawn into the observation: the image a policy sees matches a plain render
+    np.testing.assert_array_equal(obs["pixels"]["agentview"], env._render_rgb())
+    # a plan is drawn where it is, and cleared again
+    plain = env.render()
+    env.set_plan(np.stack([obs["keypoints"] + [2.0 * h, 0.0] for h in range(8)]))
+    planned = env.render()
+    assert (np.abs(planned.astype(int) - plain).sum(axis=2) > 0).sum() > 50
+    env.set_plan(None)
+    np.testing.assert_array_equal(env.render(), plain)
+    env.close()
+    with pytest.raises(ValueError, match="visualization_height"):
+        ToolHitEnv(tool="scoop", visualization_height=8)

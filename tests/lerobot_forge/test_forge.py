@@ -189,6 +189,22 @@ def test_save_load_gives_identical_actions(tmp_path):
     assert torch.equal(a, b)
 
 
+def test_model_card_of_a_saved_and_a_pushed_policy(tmp_path):
+    from lerobot.configs.default import DatasetConfig
+    from lerobot.configs.train import TrainPipelineConfig
+
+    policy = make("actions", variant="fm")
+    policy.save_pretrained(tmp_path / "s1")
+    card = (tmp_path / "s1" / "README.md").read_text()
+    assert "stage 2: System 1, actions" in card and "variant `fm`" in card and "not recorded" in card
+    # what LeRobot's push_model_to_hub writes: its own card context (budget) through FORGE's template
+    cfg = TrainPipelineConfig(dataset=DatasetConfig(repo_id="user/toolhit_seen"), policy=policy.config, steps=1234,
+                              batch_size=64)
+    pushed = policy.generate_model_card("user/toolhit_seen", "forge", None, ["tool-use"], cfg=cfg).content
+    assert "datasets: user/toolhit_seen" in pushed and "1234 steps at batch 64" in pushed
+    assert "- forge" in pushed and "license: apache-2.0" in pushed
+
+
 def test_bad_inputs_name_the_flag_to_fix(tmp_path):
     inputs, outputs = features()
     no_kp = {k: v for k, v in inputs.items() if "keypoints" not in k}
@@ -269,6 +285,13 @@ def test_two_stages_through_lerobot_train_then_lerobot_eval(tiny_toolhit, tmp_pa
     assert sys2 and all(torch.equal(w1[k], w2[k]) for k in sys2), "System 2 changed during stage 2"
     assert any(k.startswith("action_flow.") for k in w2)
     assert json.loads((stage2 / "config.json").read_text())["stage"] == "actions"
+    # each checkpoint carries FORGE's model card: what it is, which stage, the dataset and split, how to run it
+    card = (stage2 / "README.md").read_text()
+    for want in ("stage 2: System 1, actions", f"`{REPO}`", "book (seen tools; evaluate on the unseen scoop, shoe)",
+                 "pip install lerobot_policy_forge", f"lerobot-eval --policy.path={stage2}", "library_name: lerobot",
+                 "Towards Functional Tool-Use Generalization"):
+        assert want in card, want
+    assert "stage 1: System 2" in (stage1 / "README.md").read_text()
 
     run([str(BIN / "lerobot-eval"), f"--policy.path={stage2}", "--policy.device=cpu", "--env.type=toolhit",
          "--env.tools=[scoop]", "--env.settings=[2]", "--env.episode_length=12", "--env.observation_height=32",
