@@ -91,13 +91,14 @@ def split_root(root: Path, split: str) -> Path:
 
 class SimBuilder:
     def __init__(self, tools, settings, episodes, root, repo_id, image_size=128, max_attempts_factor=3,
-                 mppi: MPPIConfig | None = None):
+                 mppi: MPPIConfig | None = None, splits: bool = True):
         self.tools, self.settings, self.episodes = list(tools), list(settings), int(episodes)
         self.root = Path(root)
         self.work = self.root.with_name(self.root.name + ".build")
         self.tmp = self.root.with_name(self.root.name + ".tmp")
         self.repo_id, self.image_size = repo_id, int(image_size)
         self.max_attempts = max(1, int(max_attempts_factor * self.episodes))
+        self.splits = splits  # False: no DIR_seen / DIR_unseen (a shard of a sharded build; the combined build has them)
         self.mppi = mppi or MPPIConfig()
         # every field that changes what is built; the MPPI thread count only changes the speed
         # (mujoco.rollout is deterministic per sample), so it is recorded but not compared
@@ -109,6 +110,8 @@ class SimBuilder:
 
     # ------------------------------------------------------------------ checks
     def split_roots(self) -> dict[str, Path]:
+        if not self.splits:
+            return {}
         return {name: split_root(self.root, name) for name, tools in SPLITS.items() if set(tools) & set(self.tools)}
 
     # what only changes the assembled dataset: the planned demos stay valid (each tool and setting's
@@ -193,15 +196,18 @@ class SimBuilder:
         return [a for a in attempts if a["success"]][: self.episodes]
 
     # ------------------------------------------------------------------ phase 2: assemble
+    def clear_stale(self) -> None:
+        """Removes what a killed assembly left (DIR.tmp, the split scratch folders): redone from the kept attempts."""
+        split_tmps = [p.with_name(p.name + ".tmp") for p in self.split_roots().values()]
+        for stale in [self.tmp, self.tmp.with_name(self.tmp.name + "_splits"), *split_tmps]:
+            if stale.exists():
+                shutil.rmtree(stale)
+
     def assemble(self) -> None:
+        """Replays the kept demos with the camera into DIR and splits it into DIR_seen / DIR_unseen."""
         from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-        from lerobot.datasets.dataset_tools import split_dataset
-
-        split_tmps = {name: p.with_name(p.name + ".tmp") for name, p in self.split_roots().items()}
-        for stale in [self.tmp, self.tmp.with_name(self.tmp.name + "_splits"), *split_tmps.values()]:
-            if stale.exists():
-                shutil.rmtree(stale)  # a killed assembly: redo it from the kept attempts
+        self.clear_stale()
         ds = LeRobotDataset.create(repo_id=self.repo_id, fps=ToolHitEnv.metadata["render_fps"],
                                    features=features(self.image_size),
                                    root=self.tmp, robot_type="panda", use_videos=True)
@@ -221,6 +227,15 @@ class SimBuilder:
                 ranges[tool] = [start, len(episodes_meta)]
         finally:
             ds.finalize()
+        self.finish(episodes_meta, ranges)
+
+    def finish(self, episodes_meta: list[dict], ranges: dict[str, list[int]]) -> None:
+        """DIR.tmp holds the episodes: writes FORGE's meta files (the episode table, the split recipe), the split
+        datasets by LeRobot's split_dataset, and renames everything into place, DIR last."""
+        from lerobot.datasets.dataset_tools import split_dataset
+        from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+        split_tmps = {name: p.with_name(p.name + ".tmp") for name, p in self.split_roots().items()}
         meta = self.tmp / "meta"
         seen = [i for t in SEEN_TOOLS if t in ranges for i in range(*ranges[t])]
         (meta / "toolhit_episodes.jsonl").write_text("".join(json.dumps(e) + "\n" for e in episodes_meta))
@@ -234,15 +249,17 @@ class SimBuilder:
                                       "tools": [t for t in SPLITS[name] if t in ranges]} for name in split_tmps},
         }, indent=1))
         # the split datasets, by LeRobot's own tool: each gets its episodes' aggregated statistics
-        scratch = self.tmp.with_name(self.tmp.name + "_splits")
-        full = LeRobotDataset(self.repo_id, root=self.tmp)
-        with progress_bars_off():
-            split_dataset(full, {name: eps for name, eps in split_episodes.items()}, output_dir=scratch)
-        for name, eps in split_episodes.items():
-            own = [episodes_meta[i] | {"episode_index": j, "source_episode_index": i} for j, i in enumerate(eps)]
-            (scratch / name / "meta" / "toolhit_episodes.jsonl").write_text("".join(json.dumps(e) + "\n" for e in own))
-            os.replace(scratch / name, split_tmps[name])
-        shutil.rmtree(scratch)
+        if split_episodes:
+            scratch = self.tmp.with_name(self.tmp.name + "_splits")
+            full = LeRobotDataset(self.repo_id, root=self.tmp)
+            with progress_bars_off():
+                split_dataset(full, {name: eps for name, eps in split_episodes.items()}, output_dir=scratch)
+            for name, eps in split_episodes.items():
+                own = [episodes_meta[i] | {"episode_index": j, "source_episode_index": i} for j, i in enumerate(eps)]
+                (scratch / name / "meta" / "toolhit_episodes.jsonl").write_text("".join(json.dumps(e) + "\n"
+                                                                                        for e in own))
+                os.replace(scratch / name, split_tmps[name])
+            shutil.rmtree(scratch)
         write_json_atomic(self.tmp / "meta" / BUILD_META, {**self.manifest, "command": "forge-build-sim"})
         for name, path in split_tmps.items():
             replace_dir(path, self.split_roots()[name])
@@ -359,6 +376,13 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--mppi-noise", type=float, default=d.noise)
     p.add_argument("--mppi-threads", type=int, default=d.nthread,
                    help="threads for MPPI's batched rollouts (speed only: the demos are the same)")
+    p.add_argument("--shards", type=int, default=1,
+                   help="plan and write in N shards (blocks of tools) on datatrove, then combine (docs/dataset.md)")
+    p.add_argument("--workers", type=int, default=1, help="with --shards: shards run at once (local executor)")
+    p.add_argument("--executor", default="local", choices=["local", "slurm"],
+                   help="with --shards: datatrove's LocalPipelineExecutor or SlurmPipelineExecutor")
+    p.add_argument("--slurm-partition", default=None, help="with --executor slurm: the partition")
+    p.add_argument("--slurm-time", default="24:00:00", help="with --executor slurm: each shard's time limit")
     p.add_argument("--verbose", action="store_true", help="the libraries' own logs too (SVT-AV1, torchcodec, datasets)")
     args = p.parse_args(argv)
     quiet(args.verbose)
@@ -382,6 +406,10 @@ def main(argv: list[str] | None = None) -> None:
             raise BuildError("--mppi-samples/--mppi-horizon must be >= 1 and --mppi-temperature/--mppi-noise > 0")
         if args.mppi_threads < 1:
             raise BuildError("--mppi-threads must be >= 1")
+        if args.shards < 1 or args.workers < 1:
+            raise BuildError(f"--shards {args.shards} / --workers {args.workers}: both must be >= 1")
+        if args.executor == "slurm" and not args.slurm_partition:
+            raise BuildError("--executor slurm needs --slurm-partition (the cluster partition to queue the shards on)")
         cfg = MPPIConfig(samples=args.mppi_samples, horizon=args.mppi_horizon, temperature=args.mppi_temperature,
                          noise=args.mppi_noise, nthread=args.mppi_threads)
         b = SimBuilder(tools, settings, args.episodes, args.root, args.repo_id, args.image_size,
@@ -389,6 +417,14 @@ def main(argv: list[str] | None = None) -> None:
         start = time.perf_counter()
         if b.check_outputs():
             print(f"{b.root} is already complete")
+        elif args.shards > 1:
+            from .sharded import build_sharded, shard_tools
+
+            slurm = {"partition": args.slurm_partition, "time": args.slurm_time} if args.executor == "slurm" else None
+            build_sharded(b, args.shards, args.executor, args.workers, slurm, verbose=args.verbose)
+            blocks = shard_tools(b.tools, args.shards)
+            print(f"\n{len(blocks)} shards ({'; '.join(','.join(x) for x in blocks)}) built and combined in "
+                  f"{time.perf_counter() - start:.0f} s")
         else:
             stats = b.plan()
             b.assemble()

@@ -474,3 +474,31 @@ def test_lerobot_train_commands_need_no_hub_repo(tiny_toolhit, tmp_path):
          "--batch_size=2", "--steps=1", "--num_workers=0", "--wandb.enable=false",
          f"--output_dir={tmp_path / 'run'}"], tmp_path)
     assert (tmp_path / "run" / "checkpoints" / "last" / "pretrained_model" / "model.safetensors").exists()
+
+
+@pytest.mark.slow
+def test_two_process_training_with_torchrun(tiny_toolhit, tmp_path):
+    """Both stages under `torchrun --nproc_per_node=2 lerobot-train` (CPU, gloo): LeRobot's accelerate path;
+    the frozen System 2 leaves stage 2 bitwise unchanged."""
+    from safetensors.torch import load_file
+
+    common = [f"--dataset.repo_id={REPO}", f"--dataset.root={tiny_toolhit}", "--policy.type=forge",
+              "--policy.device=cpu", "--policy.push_to_hub=false", "--policy.hidden_dim=64",
+              "--policy.image_feature_dim=32", "--policy.keypoint_feature_dim=32", "--policy.num_blocks=1",
+              "--policy.n_obs_steps=2", "--batch_size=4", "--steps=3", "--save_freq=3", "--num_workers=0",
+              "--wandb.enable=false"]
+    launch = [str(BIN / "torchrun"), "--standalone", "--nproc_per_node=2", str(BIN / "lerobot-train")]
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    logs = []
+    for stage, extra in (("keypoints", []), ("actions", [f"--policy.keypoint_model_path={tmp_path / 's1' / 'checkpoints' / 'last' / 'pretrained_model'}"])):
+        out = tmp_path / ("s1" if stage == "keypoints" else "s2")
+        r = subprocess.run([*launch, *common, f"--policy.stage={stage}", *extra, f"--output_dir={out}"],
+                           capture_output=True, text=True, cwd=tmp_path, env=env)
+        assert r.returncode == 0, r.stderr[-4000:]
+        logs.append(r.stdout + r.stderr)
+    assert all("Effective batch size: 4 x 2 = 8" in log for log in logs)
+    w1 = load_file(str(tmp_path / "s1" / "checkpoints" / "last" / "pretrained_model" / "model.safetensors"))
+    w2 = load_file(str(tmp_path / "s2" / "checkpoints" / "last" / "pretrained_model" / "model.safetensors"))
+    sys2 = [k for k in w1 if k.startswith("keypoint_flow.")]
+    assert sys2 and all(torch.equal(w1[k], w2[k]) for k in sys2), "System 2 changed during 2-process stage 2"
+    assert any(k.startswith("action_flow.") for k in w2)
