@@ -40,6 +40,39 @@ def _tools_of(root: Path) -> list[str]:
     return json.loads(real.read_text())["tools"] if real.exists() else list(TOOLS)
 
 
+def _merge_toolhit_meta(inputs: list[Path], meta: Path) -> str:
+    """forge-build-sim's own meta files (toolhit_episodes.jsonl, toolhit_splits.json) for the merged dataset,
+    episodes renumbered in merge order, so the split recipe (forge-benchmark's splits, stage 1 / stage 2 episode
+    lists) keeps working on merged per-tool builds. Written only when every input is a forge-build-sim build."""
+    tables = []
+    for p in inputs:
+        f = Path(p) / "meta" / "toolhit_episodes.jsonl"
+        if not f.exists():
+            return "not written: not every input is a forge-build-sim build (a converted recording has no episode table)"
+        tables.append([json.loads(x) for x in f.read_text().splitlines() if x.strip()])
+    rows = [r | {"episode_index": i} for i, r in enumerate(r for t in tables for r in t)]
+    for r in rows:
+        r.pop("source_episode_index", None)
+    per_tool: dict[str, list[int]] = {}
+    for r in rows:
+        per_tool.setdefault(r["tool"], []).append(r["episode_index"])
+    split_inline = [t for t, eps in per_tool.items() if eps != list(range(eps[0], eps[-1] + 1))]
+    if split_inline:
+        return (f"not written: the episodes of {split_inline} are not contiguous in the merge order; list each tool's "
+                "inputs next to each other in --inputs")
+    from .build_sim import SEEN_TOOLS
+
+    (meta / "toolhit_episodes.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    (meta / "toolhit_splits.json").write_text(json.dumps({
+        "episode_ranges_per_tool": {t: [eps[0], eps[-1] + 1] for t, eps in per_tool.items()},
+        "stage1_keypoints_all_tools": list(range(len(rows))),
+        "stage2_actions_seen_tools": [i for t in SEEN_TOOLS if t in per_tool for i in per_tool[t]],
+        "seen_tools": [t for t in SEEN_TOOLS if t in per_tool],
+        "split_datasets": {},
+    }, indent=1))
+    return "written"
+
+
 def merge(inputs: list[Path], root: Path, repo_id: str) -> dict:
     from lerobot.datasets.dataset_tools import merge_datasets, modify_features
     from lerobot.datasets.lerobot_dataset import LeRobotDataset, LeRobotDatasetMetadata
@@ -96,7 +129,8 @@ def merge(inputs: list[Path], root: Path, repo_id: str) -> dict:
     out = tmp / "merged"
     with progress_bars_off():
         merge_datasets(parts, output_repo_id=repo_id, output_dir=out)
-    summary = {"sources": sources, "tools": tools, "dropped_features": dropped}
+    summary = {"sources": sources, "tools": tools, "dropped_features": dropped,
+               "toolhit_meta": _merge_toolhit_meta(inputs, out / "meta")}
     (out / "meta" / "forge_merge.json").write_text(json.dumps(summary, indent=1))
     os.replace(out, root)
     shutil.rmtree(tmp)

@@ -51,6 +51,17 @@ def test_a_sharded_build_equals_the_serial_one_episode_for_episode(tmp_path):
     assert sa == sb
     assert sharded.check_outputs()  # the combined build is complete: a rerun does nothing
 
+    # per-tool builds merged by forge-merge keep forge-build-sim's meta files (the split recipe)
+    from forge_datasets.merge import merge
+
+    merged = tmp_path / "merged"
+    assert merge([shard_root(sharded.root, 0), shard_root(sharded.root, 1)], merged, "local/t")["toolhit_meta"] == "written"
+    assert (merged / "meta" / "toolhit_episodes.jsonl").read_text() == \
+        (serial.root / "meta" / "toolhit_episodes.jsonl").read_text()
+    ms = json.loads((merged / "meta" / "toolhit_splits.json").read_text())
+    for k in ("episode_ranges_per_tool", "stage1_keypoints_all_tools", "stage2_actions_seen_tools", "seen_tools"):
+        assert ms[k] == sa[k], k
+
     # overlapping shards are refused, and leave nothing behind
     again = SimBuilder(TOOLS, [1], 1, tmp_path / "twice", "local/t", image_size=32)
     with pytest.raises(BuildError, match="overlapping"):
