@@ -74,8 +74,12 @@ def tiny(cmd: str, sandbox: Path) -> list[str]:
     if exe == "python":
         args[0] = sys.executable
     elif exe in ("lerobot-train", "lerobot-eval", "forge-build-sim", "forge-convert-real", "forge-merge",
-                 "forge-visualize", "forge-benchmark"):
+                 "forge-visualize", "forge-benchmark", "forge-dataset-viz", "lerobot-dataset-viz", "torchrun"):
         args[0] = str(BIN / exe)
+    if exe == "torchrun":  # torchrun [its flags] lerobot-train [flags]: the training command sized as below
+        i = args.index("lerobot-train")
+        args[i] = str(BIN / "lerobot-train")
+        exe = "lerobot-train"
     if exe == "forge-build-sim":
         for flag, value in [("--tools", "hammer,book"), ("--settings", "1"), ("--episodes", "1"), ("--image-size", "32")]:
             args = set_flag(args, flag, value)
@@ -155,7 +159,7 @@ def test_every_documented_command_is_run_or_has_a_reason():
     for page in PAGES:
         for cmd in commands(page):
             assert "..." not in cmd and "<" not in cmd and "[--" not in cmd, f"{page}: `{cmd}` is not a command"
-            known = ("lerobot-", "forge-", "python", "bash scripts/", "pip ", "apt-get")
+            known = ("lerobot-", "forge-", "python", "bash scripts/", "pip ", "apt-get", "torchrun ")
             assert cmd.startswith(known), f"{page}: `{cmd}`: add a TINY rule or a NOT_RUN reason"
 
 
