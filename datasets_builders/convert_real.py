@@ -35,6 +35,7 @@ import numpy as np
 from tqdm import tqdm
 
 from gym_toolhit import TOOLS
+from gym_toolhit.toolhit import STATE_NAMES
 
 from .dataset_format import (ACTION_FEATURE, BUILD_META, ENV_STATE_FEATURE, BuildError, check_resumable, future_keypoints,
                              keypoint_features, paper_card, replace_dir, write_json_atomic)
@@ -372,7 +373,10 @@ class RealConverter:
         return {
             f"observation.images.{self.camera}": {"dtype": "video", "shape": (*image_hw, 3),
                                                   "names": ["height", "width", "channels"]},
-            "observation.state": {"dtype": "float32", "shape": (state_dim,), "names": None},
+            # the default keys are ToolHit's 23-D layout: the same names, so sim and real builds merge
+            "observation.state": {"dtype": "float32", "shape": (state_dim,),
+                                  "names": STATE_NAMES if (tuple(self.state_keys) == DEFAULT_STATE_KEYS
+                                                           and state_dim == len(STATE_NAMES)) else None},
             "observation.environment_state": ENV_STATE_FEATURE,
             **keypoint_features(),
             "action": ACTION_FEATURE,

@@ -102,6 +102,10 @@ def merge(inputs: list[Path], root: Path, repo_id: str) -> dict:
         if len(shapes) > 1 or len(dtypes) > 1:
             raise BuildError(f"feature {k} differs between the inputs ({sorted(shapes)}, {sorted(dtypes)}); convert "
                              f"them alike (e.g. forge-convert-real --image-size)")
+        names = {json.dumps(m.features[k].get("names")) for m in metas}
+        if len(names) > 1 and first.features[k]["dtype"] != "video":
+            raise BuildError(f"feature {k} has different names in the inputs ({', '.join(sorted(names))[:200]}); "
+                             f"convert them alike (forge-convert-real's default --state-keys give ToolHit's state)")
     dropped = sorted({k for m in metas for k in m.features if k not in _AUTO and k not in common})
     tools = list(TOOLS)
     for p in inputs:
