@@ -41,7 +41,8 @@ from .dataset_format import (ACTION_FEATURE, BUILD_META, ENV_STATE_FEATURE, Buil
                              keypoint_features, paper_card, replace_dir, write_json_atomic)
 from .keypoints2d import CoTracker, LKTracker, ModelLoadError, Sam2Masker, grabcut_mask, tool_keypoints
 from .quiet import progress_bars_off, quiet
-from .real_io import DEFAULT_STATE_KEYS, FORMATS, ConvertError, RawEpisode, clipped_count, open_input, state_and_actions
+from .real_io import (DEFAULT_STATE_KEYS, FLIPS, FORMATS, ConvertError, RawEpisode, clipped_count, open_input,
+                      resolve_flip, state_and_actions)
 
 BUILD_FORMAT = 1
 MIN_MASK_PIXELS = 20
@@ -166,7 +167,7 @@ class RealConverter:
                  state_keys=DEFAULT_STATE_KEYS, action_key="actions", action_convention="delta",
                  pos_scale=0.05, rot_scale=0.5, image_size=None, mask="grabcut", tracker="lk",
                  sam2_checkpoint=None, sam2_config=None, cotracker_hub=None, robot_type="panda",
-                 quat_order="auto"):
+                 quat_order="auto", flip_vertical=False):
         self.input, self.fmt = Path(input_path).resolve(), fmt
         self.annotations_path = Path(annotations)
         self.root = Path(root)
@@ -187,7 +188,7 @@ class RealConverter:
             "camera": camera, "fps": fps, "state_keys": list(self.state_keys), "action_key": action_key,
             "action_convention": action_convention, "pos_scale": pos_scale, "rot_scale": rot_scale,
             "image_size": list(self.image_size) if self.image_size else None, "mask": mask, "tracker": tracker,
-            "robot_type": robot_type, "quat_order": self.quat_order,
+            "robot_type": robot_type, "quat_order": self.quat_order, "flip_vertical": bool(flip_vertical),
         }
         self._masker = self._tracker = None
 
@@ -486,11 +487,18 @@ def main(argv: list[str] | None = None) -> None:
                                                         "as forge-build-sim, so the two merge")
     p.add_argument("--push-to-hub", action="store_true", help="upload the finished dataset with a dataset card")
     p.add_argument("--private", action="store_true", help="with --push-to-hub: a private repository")
+    p.add_argument("--flip-vertical", default="auto", choices=list(FLIPS),
+                   help="turn the frames upright: auto = yes for robosuite HDF5 (env_args type 1, images stored "
+                        "bottom row first), no otherwise")
     p.add_argument("--verbose", action="store_true", help="the libraries' own logs too (SVT-AV1, torchcodec, datasets)")
     args = p.parse_args(argv)
     quiet(args.verbose)
     try:
-        n, episodes = open_input(args.format, args.input, args.camera, args.fps)
+        flip = resolve_flip(args.flip_vertical, args.format, args.input)
+        if flip and args.flip_vertical == "auto":
+            print("robosuite recording (env_args type 1, OpenGL image convention): frames turned upright "
+                  "(--flip-vertical no keeps them as stored)")
+        n, episodes = open_input(args.format, args.input, args.camera, args.fps, flip_vertical=flip)
         if args.first_frames:
             written = write_first_frames(episodes, args.first_frames)
             print(f"wrote {len(written)} first-frame PNGs and annotations_template.json to {args.first_frames}")
@@ -508,7 +516,7 @@ def main(argv: list[str] | None = None) -> None:
                              [k for k in args.state_keys.split(",") if k], args.action_key, args.action_convention,
                              args.pos_scale, args.rot_scale, _image_size(args.image_size), args.mask, args.tracker,
                              args.sam2_checkpoint, args.sam2_config, args.cotracker_hub, args.robot_type,
-                             args.quat_order)
+                             args.quat_order, flip_vertical=flip)
         start = time.perf_counter()
         if conv.check_outputs():
             print(f"{conv.root} is already complete")

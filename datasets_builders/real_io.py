@@ -278,9 +278,36 @@ def _valid_fps(value, where: str) -> float:
     return fps
 
 
-def open_input(fmt: str, path: Path, camera: str, fps: float | None):
+FLIPS = ("auto", "yes", "no")
+
+
+def hdf5_env_type(path: Path) -> int | None:
+    """robomimic's env_args 'type' of an HDF5 recording (1: robosuite), None if it has none."""
+    import h5py
+
+    try:
+        with h5py.File(path, "r") as f:
+            t = json.loads(f["data"].attrs["env_args"]).get("type")
+        return int(t) if t is not None else None
+    except (OSError, KeyError, ValueError, TypeError, json.JSONDecodeError):
+        return None
+
+
+def resolve_flip(flag: str, fmt: str, path: Path) -> bool:
+    """--flip-vertical: 'yes' / 'no', or 'auto': flip exactly the robosuite recordings (robomimic env_args
+    "type": 1), whose camera images are stored in OpenGL's convention, bottom row first."""
+    if flag not in FLIPS:
+        raise ConvertError(f"--flip-vertical {flag!r}: choose one of {', '.join(FLIPS)}")
+    if flag != "auto":
+        return flag == "yes"
+    return fmt == "hdf5" and hdf5_env_type(Path(path)) == 1
+
+
+def open_input(fmt: str, path: Path, camera: str, fps: float | None, flip_vertical: bool = False):
     """-> (number of episodes, [(name, load)]): `load()` reads one episode, so a resumed run and
-    the assembly read only what they need."""
+    the assembly read only what they need. `flip_vertical`: every frame is turned upright (rows reversed)
+    as it is read, so the first-frame PNGs, the annotations, the mask, the tracks and the dataset all
+    live in the upright image."""
     if fmt not in LISTERS:
         raise ConvertError(f"--format {fmt!r}: choose one of {', '.join(FORMATS)}")
     if not Path(path).exists():
@@ -288,6 +315,15 @@ def open_input(fmt: str, path: Path, camera: str, fps: float | None):
     if fps is not None:
         fps = _valid_fps(fps, "--fps")
     episodes = LISTERS[fmt](Path(path), camera, fps)
+    if flip_vertical:
+        def upright(load):
+            def load_upright():
+                ep = load()
+                ep.frames = np.ascontiguousarray(ep.frames[:, ::-1])
+                return ep
+            return load_upright
+
+        episodes = [(name, upright(load)) for name, load in episodes]
     return len(episodes), episodes
 
 

@@ -517,3 +517,49 @@ def test_a_damaged_hdf5_is_a_one_line_error_or_a_conversion(episodes, tmp_path, 
             assert not (tmp_path / f"out{case}").exists()
             outcomes.add("error")
     assert "error" in outcomes
+
+
+def robosuite_copy(src: Path, dst: Path) -> None:
+    """`src` as robosuite writes it: env_args "type": 1 and every camera image bottom row first (OpenGL)."""
+    shutil.copy(src, dst)
+    with h5py.File(dst, "r+") as f:
+        args = json.loads(f["data"].attrs["env_args"])
+        f["data"].attrs["env_args"] = json.dumps({**args, "type": 1})
+        for demo in f["data"].values():
+            key = next(k for k in demo["obs"] if k.endswith("_image"))
+            frames = demo["obs"][key][()]
+            del demo["obs"][key]
+            demo["obs"].create_dataset(key, data=frames[:, ::-1])
+
+
+def test_flipped_robosuite_recordings_come_out_upright(converted, capsys):
+    """--flip-vertical auto turns robosuite's OpenGL images upright: first-frame PNGs, annotations (given in
+    the upright image), mask, tracks and the dataset match the conversion of the upright recording."""
+    import cv2
+
+    upright, tmp = converted
+    inp = tmp / "demos.hdf5"
+    flipped = tmp / "robosuite.hdf5"
+    robosuite_copy(inp, flipped)
+    ann = tmp / "demos.hdf5.annotations.json"
+    ds = convert("hdf5", flipped, ann, tmp / "flipped_out")
+    assert "frames turned upright" in capsys.readouterr().out
+    for key in ("observation.keypoints", "observation.keypoints_future", "observation.keypoints_visible",
+                "observation.state", "action"):
+        np.testing.assert_array_equal(columns(ds, key), columns(upright, key), err_msg=key)
+    np.testing.assert_array_equal(ds[0]["observation.images.agentview"].numpy(),
+                                  upright[0]["observation.images.agentview"].numpy())
+    # the first-frame PNGs to annotate are upright too
+    main(["--input", str(flipped), "--format", "hdf5", "--first-frames", str(tmp / "frames_flipped")])
+    main(["--input", str(inp), "--format", "hdf5", "--first-frames", str(tmp / "frames_upright")])
+    a = cv2.imread(str(tmp / "frames_flipped" / "demo_0.png"))
+    b = cv2.imread(str(tmp / "frames_upright" / "demo_0.png"))
+    np.testing.assert_array_equal(a, b)
+    # kept as stored when asked: the images are then the other way up
+    _, eps = open_input("hdf5", flipped, "agentview", None)
+    _, eps_up = open_input("hdf5", inp, "agentview", None)
+    np.testing.assert_array_equal(eps[0][1]().frames[:, ::-1], eps_up[0][1]().frames)
+    from forge_datasets.real_io import resolve_flip
+
+    assert resolve_flip("auto", "hdf5", flipped) and not resolve_flip("auto", "hdf5", inp)
+    assert not resolve_flip("no", "hdf5", flipped) and resolve_flip("yes", "folder", inp)
