@@ -165,43 +165,15 @@ class LKTracker:
 
     def track(self, frames: np.ndarray, points: np.ndarray, tool_mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """frames (T, H, W, 3) uint8, points (7, 2) on frame 0 ([hitting, target, 5 tool]), tool_mask
-        (H, W) of frame 0 -> tracks (T, 7, 2) pixels and visible (T, 7) in {0, 1}."""
-        t_len, h, w = frames.shape[:3]
-        lk = self._params(frames.shape[1:])
-        size = min(h, w)
-        fb_max = max(0.5, self.cfg.fb_frac * size)
+        (H, W) of frame 0 -> tracks (T, 7, 2) pixels and visible (T, 7) in {0, 1}. Offline: the target's
+        template comes from the episode's per-pixel median image; otherwise `OnlineLK`, frame by frame."""
         grays = [cv2.cvtColor(np.ascontiguousarray(f), cv2.COLOR_RGB2GRAY) for f in frames]
-        idx = list(TOOL_GROUP)
-        region = cv2.dilate(tool_mask.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
-        n_support = self.cfg.support_points
-        if n_support is None:
-            n_support = 40 if size <= 160 else 0
-        support = self._support(grays[0], region, n_support)
-        target = TargetMatcher(np.median(np.stack(grays), axis=0).astype(np.uint8), points[TARGET], size)
-        tracks = np.zeros((t_len, len(points), 2), np.float32)
-        visible = np.zeros((t_len, len(points)), np.float32)
-        tracks[0] = points
-        inside = lambda p: (p[:, 0] >= 0) & (p[:, 0] < w) & (p[:, 1] >= 0) & (p[:, 1] < h)  # noqa: E731
-        visible[0] = inside(points)
-        for t in range(1, t_len):
-            a, b = grays[t - 1], grays[t]
-            prev_k = tracks[t - 1, idx]
-            new_k, ok_k = self._flow(a, b, prev_k, fb_max, lk)
-            new_s, ok_s = self._flow(a, b, support, fb_max, lk) if len(support) else (support, np.zeros(0, bool))
-            src = np.vstack([prev_k[ok_k], support[ok_s]])
-            dst = np.vstack([new_k[ok_k], new_s[ok_s]])
-            moved = self._rigid_motion(src, dst, fb_max)(prev_k)
-            # a trusted keypoint that disagrees with the tool's motion slid off it
-            agree = np.linalg.norm(new_k - moved, axis=1) <= 3 * fb_max
-            trusted = ok_k & (agree if len(src) >= 3 else True)
-            tracks[t, idx] = np.where(trusted[:, None], new_k, moved)
-            visible[t, idx] = trusted & inside(tracks[t, idx])
-            support = new_s[ok_s]
-            if n_support > 0 and len(support) < n_support // 3:  # re-seed inside the keypoints' hull
-                hull = np.zeros((h, w), np.uint8)
-                cv2.fillConvexPoly(hull, cv2.convexHull(tracks[t, idx].astype(np.int32)), 1)
-                support = np.vstack([support, self._support(b, hull.astype(bool), n_support)])
-            tracks[t, TARGET], visible[t, TARGET] = target(b, tracks[t - 1, TARGET])
+        online = OnlineLK(self, frames[0], points, tool_mask, np.median(np.stack(grays), axis=0).astype(np.uint8))
+        tracks = np.zeros((len(frames), len(points), 2), np.float32)
+        visible = np.zeros((len(frames), len(points)), np.float32)
+        tracks[0], visible[0] = online.points, online.visible
+        for t in range(1, len(frames)):
+            tracks[t], visible[t] = online.step(frames[t], gray=grays[t])
         return tracks, visible
 
     @staticmethod
@@ -216,6 +188,65 @@ class LKTracker:
             shift = np.median(dst - src, axis=0)
             return lambda p: p + shift
         return lambda p: p
+
+
+class OnlineLK:
+    """LKTracker one frame at a time: what a robot's camera stream needs (FORGE's observation.keypoints at
+    every step, from a first-frame annotation). `LKTracker.track` is this loop over a recording, so the
+    two agree exactly when given the same target reference image (tests/datasets_builders).
+
+    frame0 (H, W, 3) uint8 and points (7, 2) on it ([hitting, target, 5 tool]), tool_mask (H, W) of frame 0;
+    target_image: the grey image the target's template is cut from (default: frame 0; offline, the
+    recording's median image)."""
+
+    def __init__(self, tracker: LKTracker, frame0: np.ndarray, points: np.ndarray, tool_mask: np.ndarray,
+                 target_image: np.ndarray | None = None):
+        self.tracker, self.cfg = tracker, tracker.cfg
+        h, w = frame0.shape[:2]
+        self.h, self.w = h, w
+        self.lk = tracker._params(frame0.shape)
+        size = min(h, w)
+        self.fb_max = max(0.5, self.cfg.fb_frac * size)
+        self.gray = cv2.cvtColor(np.ascontiguousarray(frame0), cv2.COLOR_RGB2GRAY)
+        self.idx = list(TOOL_GROUP)
+        region = cv2.dilate(tool_mask.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+        self.n_support = self.cfg.support_points if self.cfg.support_points is not None else (40 if size <= 160 else 0)
+        self.support = tracker._support(self.gray, region, self.n_support)
+        self.target = TargetMatcher(self.gray if target_image is None else target_image, points[TARGET], size)
+        self.points = np.asarray(points, np.float32).copy()
+        self.visible = self._inside(self.points).astype(np.float32)
+
+    def _inside(self, p: np.ndarray) -> np.ndarray:
+        return (p[:, 0] >= 0) & (p[:, 0] < self.w) & (p[:, 1] >= 0) & (p[:, 1] < self.h)
+
+    def step(self, frame: np.ndarray, gray: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """The next frame (H, W, 3) uint8 -> keypoints (7, 2) pixels and visible (7,) in {0, 1}."""
+        tr, idx, fb_max, lk = self.tracker, self.idx, self.fb_max, self.lk
+        a = self.gray
+        b = gray if gray is not None else cv2.cvtColor(np.ascontiguousarray(frame), cv2.COLOR_RGB2GRAY)
+        prev = self.points
+        pts, vis = prev.copy(), self.visible.copy()
+        prev_k = prev[idx]
+        new_k, ok_k = tr._flow(a, b, prev_k, fb_max, lk)
+        support = self.support
+        new_s, ok_s = tr._flow(a, b, support, fb_max, lk) if len(support) else (support, np.zeros(0, bool))
+        src = np.vstack([prev_k[ok_k], support[ok_s]])
+        dst = np.vstack([new_k[ok_k], new_s[ok_s]])
+        moved = tr._rigid_motion(src, dst, fb_max)(prev_k)
+        # a trusted keypoint that disagrees with the tool's motion slid off it
+        agree = np.linalg.norm(new_k - moved, axis=1) <= 3 * fb_max
+        trusted = ok_k & (agree if len(src) >= 3 else True)
+        pts[idx] = np.where(trusted[:, None], new_k, moved)
+        vis[idx] = trusted & self._inside(pts[idx])
+        support = new_s[ok_s]
+        if self.n_support > 0 and len(support) < self.n_support // 3:  # re-seed inside the keypoints' hull
+            hull = np.zeros((self.h, self.w), np.uint8)
+            cv2.fillConvexPoly(hull, cv2.convexHull(pts[idx].astype(np.int32)), 1)
+            support = np.vstack([support, tr._support(b, hull.astype(bool), self.n_support)])
+        self.support = support
+        pts[TARGET], vis[TARGET] = self.target(b, prev[TARGET])
+        self.points, self.visible, self.gray = pts.astype(np.float32), vis.astype(np.float32), b
+        return self.points.copy(), self.visible.copy()
 
 
 class TargetMatcher:

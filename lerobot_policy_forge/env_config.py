@@ -102,11 +102,45 @@ class OracleKeypoints(gym.Wrapper):
         return self._with_future(obs), reward, terminated, truncated, info
 
 
+class TrackedKeypoints(gym.Wrapper):
+    """`--env.keypoint_source=tracked`: the policy is told keypoints from the online tracker a robot would run
+    (`lerobot_policy_forge.online_keypoints.OnlineKeypoints`) on the camera image, not the simulator's. Only
+    the first frame's hitting and target points come from the simulator, as an operator's annotation
+    would; the tool points come from a GrabCut mask of that frame, as in forge-convert-real. Goes inside
+    FlatKeypoints (it writes (7, 2) keypoints)."""
+
+    def __init__(self, env: gym.Env):
+        super().__init__(env)
+        if "pixels" not in env.unwrapped.obs_type:
+            raise ValueError("env.keypoint_source=tracked tracks the camera image: use obs_type pixels_agent_pos")
+        from .online_keypoints import OnlineKeypoints
+
+        self.tracker = OnlineKeypoints()
+
+    def _tracked(self, obs: dict, out: dict) -> dict:
+        return {**obs, "keypoints": out["keypoints"], "keypoints_visible": out["keypoints_visible"]}
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        obs, info = self.env.reset(seed=seed, options=options)
+        kp = obs["keypoints"]  # the first frame's hitting and target points: the annotation
+        return self._tracked(obs, self.tracker.start(obs["pixels"]["agentview"], kp[0], kp[1])), info
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        return self._tracked(obs, self.tracker.step(obs["pixels"]["agentview"])), reward, terminated, truncated, info
+
+
+KEYPOINT_SOURCES = ("exact", "tracked")
+
+
 def make_toolhit(tool: str, setting: int, disable_env_checker: bool, oracle_keypoints: bool = False,
-                 **kwargs) -> gym.Env:
+                 keypoint_source: str = "exact", **kwargs) -> gym.Env:
     import gym_toolhit  # noqa: F401  (registers the id in spawned workers too)
 
-    env = FlatKeypoints(gym.make(ENV_ID, disable_env_checker=disable_env_checker, tool=tool, setting=setting, **kwargs))
+    env = gym.make(ENV_ID, disable_env_checker=disable_env_checker, tool=tool, setting=setting, **kwargs)
+    if keypoint_source == "tracked":
+        env = TrackedKeypoints(env)
+    env = FlatKeypoints(env)
     return OracleKeypoints(env) if oracle_keypoints else env
 
 
@@ -132,6 +166,9 @@ class ToolHitEnvConfig(EnvConfig):
     # add observation.keypoints_future from an MPPI demonstration planned from each episode's seed
     # (OracleKeypoints): the oracle input of --policy.variant=gt_keypoints, for the representation ablation
     oracle_keypoints: bool = False
+    # where observation.keypoints come from: "exact" (the simulator's projection) or "tracked" (the online
+    # tracker a robot runs, started from the first frame's hitting and target points; docs/deploy.md)
+    keypoint_source: Literal["exact", "tracked"] = "exact"
     features: dict[str, PolicyFeature] = field(default_factory=dict)
     features_map: dict[str, str] = field(
         default_factory=lambda: {
@@ -156,6 +193,10 @@ class ToolHitEnvConfig(EnvConfig):
             raise ValueError(f"env.obs_type: {self.obs_type!r}; choose 'pixels_agent_pos' or 'agent_pos'")
         if min(self.visualization_width, self.visualization_height) < 16:
             raise ValueError("env.visualization_width/height must be >= 16 pixels (the recorded videos' size)")
+        if self.keypoint_source not in KEYPOINT_SOURCES:
+            raise ValueError(f"env.keypoint_source: {self.keypoint_source!r}; choose one of {list(KEYPOINT_SOURCES)}")
+        if self.keypoint_source == "tracked" and "pixels" not in self.obs_type:
+            raise ValueError("env.keypoint_source=tracked tracks the camera image: keep env.obs_type=pixels_agent_pos")
         if self.episode_length < 1:
             raise ValueError(f"env.episode_length must be >= 1, got {self.episode_length}")
         if self.success_rule not in RULES:
@@ -187,6 +228,7 @@ class ToolHitEnvConfig(EnvConfig):
             "success_rule": self.success_rule,
             "max_episode_steps": self.episode_length,  # consumed by gym.make (TimeLimit)
             "oracle_keypoints": self.oracle_keypoints,  # consumed by make_toolhit
+            "keypoint_source": self.keypoint_source,  # consumed by make_toolhit
         }
 
     def create_envs(self, n_envs: int, use_async_envs: bool = False) -> dict[str, dict[int, gym.vector.VectorEnv]]:

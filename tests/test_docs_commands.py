@@ -18,7 +18,8 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
-PAGES = ["README.md", "docs/dataset.md", "docs/env.md", "docs/policy.md", "docs/real_data.md", "docs/benchmark.md"]
+PAGES = ["README.md", "docs/dataset.md", "docs/env.md", "docs/policy.md", "docs/real_data.md", "docs/benchmark.md",
+         "docs/deploy.md"]
 NOT_RUN = {
     "bash scripts/test.sh": "this test suite itself",
     "bash scripts/demo.sh": "the whole demo (minutes); its steps are the commands run here",
@@ -170,7 +171,8 @@ def test_readme_commands(readme_sandbox):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("page", ["docs/dataset.md", "docs/env.md", "docs/policy.md", "docs/real_data.md"])
+@pytest.mark.parametrize("page", ["docs/dataset.md", "docs/env.md", "docs/policy.md", "docs/real_data.md",
+                                  "docs/deploy.md"])
 def test_docs_commands(page, readme_sandbox, tmp_path):
     if not (readme_sandbox / "runs").exists():
         run_page("README.md", readme_sandbox)

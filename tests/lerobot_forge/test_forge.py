@@ -288,7 +288,7 @@ def test_two_stages_through_lerobot_train_then_lerobot_eval(tiny_toolhit, tmp_pa
     # each checkpoint carries FORGE's model card: what it is, which stage, the dataset and split, how to run it
     card = (stage2 / "README.md").read_text()
     for want in ("stage 2: System 1, actions", f"`{REPO}`", "book (seen tools; evaluate on the unseen scoop, shoe)",
-                 "pip install lerobot_policy_forge", f"lerobot-eval --policy.path={stage2}", "library_name: lerobot",
+                 "pip install lerobot_policy_forge", f"lerobot-eval --policy.path={stage2.resolve()}", "library_name: lerobot",
                  "Towards Functional Tool-Use Generalization"):
         assert want in card, want
     assert "stage 1: System 2" in (stage1 / "README.md").read_text()
@@ -299,6 +299,12 @@ def test_two_stages_through_lerobot_train_then_lerobot_eval(tiny_toolhit, tmp_pa
          f"--output_dir={tmp_path / 'eval'}"], tmp_path)
     info = json.loads((tmp_path / "eval" / "eval_info.json").read_text())
     assert info["per_task"][0]["task_group"] == "scoop" and info["overall"]["n_episodes"] == 1
+    # the same checkpoint told keypoints from the online tracker a robot would run (docs/deploy.md)
+    run([str(BIN / "lerobot-eval"), f"--policy.path={stage2}", "--policy.device=cpu", "--env.type=toolhit",
+         "--env.tools=[scoop]", "--env.settings=[2]", "--env.episode_length=12", "--env.observation_height=32",
+         "--env.observation_width=32", "--env.keypoint_source=tracked", "--eval.n_episodes=1", "--eval.batch_size=1",
+         f"--output_dir={tmp_path / 'eval_tracked'}"], tmp_path)
+    assert json.loads((tmp_path / "eval_tracked" / "eval_info.json").read_text())["overall"]["n_episodes"] == 1
 
 
 def test_atm_tracks_only_the_tool_points(tmp_path):

@@ -1,0 +1,81 @@
+"""Keypoints from a live camera stream: the online tracker against the offline one, the LeRobot processor step,
+and ToolHit's --env.keypoint_source=tracked."""
+
+import cv2
+import numpy as np
+import pytest
+
+from forge_datasets.export_sim import record_episodes
+from forge_datasets.keypoints2d import LKTracker, OnlineLK, grabcut_mask, tool_keypoints
+
+
+@pytest.fixture(scope="module")
+def episode():
+    return record_episodes(["hammer"], [1], 1, 96, hit_near={"hammer": (-0.05, -0.016)})[0]
+
+
+def first_frame_points(e):
+    f0, hit, tgt = e.frames[0], e.keypoints[0][0], e.keypoints[0][1]
+    mask = grabcut_mask(f0, hit, tgt)
+    return np.vstack([hit, tgt, tool_keypoints(mask, hit)]), mask
+
+
+def test_the_online_tracker_is_the_offline_one_frame_by_frame(episode):
+    points, mask = first_frame_points(episode)
+    tracks, visible = LKTracker().track(episode.frames, points, mask)
+    median = np.median(np.stack([cv2.cvtColor(f, cv2.COLOR_RGB2GRAY) for f in episode.frames]), axis=0).astype(np.uint8)
+    online = OnlineLK(LKTracker(), episode.frames[0], points, mask, median)  # the offline target reference
+    steps = [online.step(f) for f in episode.frames[1:]]
+    np.testing.assert_array_equal(np.stack([s[0] for s in steps]), tracks[1:])
+    np.testing.assert_array_equal(np.stack([s[1] for s in steps]), visible[1:])
+
+
+def test_the_processor_step_adds_forges_keypoints_to_a_robot_observation(episode):
+    from lerobot.processor.pipeline import ProcessorStepRegistry
+
+    from lerobot_policy_forge.online_keypoints import ForgeOnlineKeypointsStep, OnlineKeypoints
+
+    assert ProcessorStepRegistry.get("forge_online_keypoints") is ForgeOnlineKeypointsStep
+    hit, tgt = episode.keypoints[0][0], episode.keypoints[0][1]
+    step = ForgeOnlineKeypointsStep(camera="front", hit_px=hit.tolist(), target_px=tgt.tolist())
+    ref = OnlineKeypoints()
+    ref_out = [ref.start(episode.frames[0], hit, tgt)] + [ref.step(f) for f in episode.frames[1:]]
+    for t, frame in enumerate(episode.frames):
+        obs = step.observation({"front": frame, "joint1.pos": 0.0})
+        assert obs["joint1.pos"] == 0.0 and obs["front"] is frame
+        np.testing.assert_array_equal(obs["observation.keypoints"], ref_out[t]["keypoints"].reshape(-1))
+        np.testing.assert_array_equal(obs["observation.environment_state"], np.concatenate([hit, tgt]))
+    # the first frame: the annotation and the tool points of the offline conversion's mask
+    points, _ = first_frame_points(episode)
+    np.testing.assert_allclose(ref_out[0]["keypoints"], points, atol=1e-5)
+    # the tracked hitting point follows the simulator's (the tool points are the mask's own, not the simulator's)
+    err = np.linalg.norm(np.stack([o["keypoints"][0] for o in ref_out]) - np.asarray(episode.keypoints)[:, 0], axis=-1)
+    assert err.max() < 10.0, err
+    step.reset()
+    again = step.observation({"front": episode.frames[0]})
+    np.testing.assert_array_equal(again["observation.keypoints"], ref_out[0]["keypoints"].reshape(-1))
+    with pytest.raises(KeyError, match="camera 'front'"):
+        ForgeOnlineKeypointsStep(camera="front", hit_px=[1, 1], target_px=[2, 2]).observation({"wrist": frame})
+    with pytest.raises(ValueError, match="not a pixel"):
+        ForgeOnlineKeypointsStep(camera="front", hit_px=[500, 1], target_px=[2, 2]).observation({"front": frame})
+
+
+def test_tracked_keypoint_source_feeds_the_tracker_not_the_simulator():
+    from lerobot_policy_forge.env_config import ToolHitEnvConfig, make_toolhit
+
+    env = make_toolhit("scoop", 1, True, keypoint_source="tracked", observation_height=96, observation_width=96)
+    exact = make_toolhit("scoop", 1, True, observation_height=96, observation_width=96)
+    a, _ = env.reset(seed=4)
+    b, _ = exact.reset(seed=4)
+    np.testing.assert_array_equal(a["keypoints"][:4], b["keypoints"][:4])  # first frame: the annotation
+    np.testing.assert_array_equal(a["environment_state"], b["environment_state"])
+    action = np.array([0.0, 0.0, 0.6, 0.0, 0.0, 0.0, 1.0], np.float32)  # lift: the tool moves in the image
+    diffs = []
+    for _ in range(6):
+        a, *_ = env.step(action)
+        b, *_ = exact.step(action)
+        diffs.append(np.abs(a["keypoints"] - b["keypoints"]).max())
+    assert max(diffs) > 0 and max(diffs) < 10  # tracked: close to the truth, but not it
+    with pytest.raises(ValueError, match="keypoint_source"):
+        ToolHitEnvConfig(keypoint_source="tracked", obs_type="agent_pos")
+    env.close(), exact.close()
