@@ -379,7 +379,18 @@ def build_table(table: str, names: list[str], args, evaluated: dict[str, dict]) 
         if (run_dir / "benchmark_wall_s.json").exists():
             speed[r] = {**log_speed(args.out / "logs" / f"{r}.log"),
                         "wall_s": json.loads((run_dir / "benchmark_wall_s.json").read_text())["wall_s"]}
-    return {"table": table, "preset": args.preset,
+    from forge_datasets.build_sim import split_root
+
+    info = json.loads((args.dataset / "meta" / "info.json").read_text())
+    seen = json.loads((split_root(args.dataset, "seen") / "meta" / "info.json").read_text())
+    episodes = [json.loads(x) for x in (args.dataset / "meta" / "toolhit_episodes.jsonl").read_text().splitlines()
+                if x.strip()] if (args.dataset / "meta" / "toolhit_episodes.jsonl").exists() else []
+    per_group = sorted({sum(1 for e in episodes if (e["tool"], e["setting"]) == g)
+                        for g in {(e["tool"], e["setting"]) for e in episodes}})
+    dataset = {"root": str(args.dataset), "repo_id": args.repo_id, "episodes": info["total_episodes"],
+               "frames": info["total_frames"], "seen_episodes": seen["total_episodes"],
+               "episodes_per_tool_setting": per_group[0] if len(per_group) == 1 else per_group}
+    return {"table": table, "preset": args.preset, "dataset": dataset,
             "budget": {"steps": args.steps, "batch_size": args.batch_size,
                        "note": "every method trains --steps at --batch-size; FORGE's and ATM-style's System 2 "
                                "(stage 1) the same on the action-free data besides"},
@@ -522,7 +533,12 @@ def main(argv: list[str] | None = None) -> None:
             print_table(t)
             print(f"wrote {path}")
         from .benchmark_report import write_report
+        from .figures import loss_plot
 
+        logs = [args.out / "logs" / f"{r}.log" for r in ("stage1", "forge")]
+        if all(f.exists() for f in logs):  # the training curves of both FORGE stages, beside the success chart
+            loss_plot(logs, ["stage 1: System 2 (run stage1)", "stage 2: System 1 (run forge)"],
+                      args.figure.parent / "loss.png")
         write_report(args.results_dir, args.docs, args.figure)
         print(f"wrote {args.docs} and {args.figure}")
     except BenchmarkError as e:

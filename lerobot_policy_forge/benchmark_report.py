@@ -89,6 +89,11 @@ def write_report(results_dir: Path, docs: Path, figure: Path) -> None:
         if t is None or not t["methods"]:
             parts.append(f"Not run yet: `forge-benchmark --table {name}`.\n")
             continue
+        if t.get("dataset"):
+            d = t["dataset"]
+            parts.append(f"Dataset: `{d['repo_id']}`, {d['episodes']} MPPI demonstrations ({d['episodes_per_tool_setting']} "
+                         f"per tool x setting, {d['frames']} frames), stage 2 and the baselines on the "
+                         f"{d['seen_episodes']} of the seen tools.\n")
         parts.append(f"`forge-benchmark --table {name}`, {t['preset']} preset, {t['budget']['steps']} steps x batch "
                      f"{t['budget']['batch_size']} per run, {t['episodes_per_setting']} rollouts per tool x setting "
                      f"from seed {t['eval_seed']}; success rates, overall with its 95 % Wilson interval; `paper` is "
@@ -110,7 +115,12 @@ def write_report(results_dir: Path, docs: Path, figure: Path) -> None:
                 d = f"{s['data_s']:.3f}" if s.get("data_s") is not None else "--"
                 parts.append(f"| {r} | {u} | {d} | {s['wall_s'] / 60:.1f} min |")
             parts.append("")
-    parts.append("![success rates with 95 % intervals](figures/benchmark.png)\n")
+    parts.append(f"![success rates with 95 % intervals](figures/{Path(figure).name})\n")
+    loss = Path(figure).parent / "loss.png"
+    if loss.exists():
+        parts.append("Training loss of FORGE's two stages in this benchmark run (lerobot-train's own log lines; "
+                     "`forge-benchmark` draws it with `python -m lerobot_policy_forge.figures loss`):\n")
+        parts.append(f"![training loss](figures/{loss.name})\n")
     Path(docs).parent.mkdir(parents=True, exist_ok=True)
     Path(docs).write_text("\n".join(parts))
     chart(tables, figure)
