@@ -5,6 +5,7 @@
   main            Tab. 1, 4-to-3: forge, forge_xt (System 1 also told the current keypoints), fm, dp, atm
   representation  Tab. 2: fm, fm_affordance (+ affordance image), fm_keypoints (+ oracle keypoint trajectories)
   diversity       Tab. 3: forge_1to6 (stage 2 on the hammer), forge_4to3 (= main's forge), forge_6to1 (all but the book)
+  tracking        not in the paper: main's forge with the simulator's keypoints and with the online tracker's
 
 --dataset is a forge-build-sim --root: DIR (all 7 tools: both stage-1 runs, action-free use) with
 DIR_seen beside it (the 4 seen tools: every action policy of Tab. 1 and 2). Tab. 3's training sets
@@ -44,11 +45,14 @@ TABLES = {
     "main": ["forge", "forge_xt", "fm", "dp", "atm"],
     "representation": ["fm", "fm_affordance", "fm_keypoints"],
     "diversity": ["forge_1to6", "forge_4to3", "forge_6to1"],
+    # not in the paper: the main table's FORGE checkpoint told keypoints from the online tracker a robot runs
+    "tracking": ["forge", "forge_tracked"],
 }
 LABELS = {
     "forge": "FORGE", "forge_xt": "FORGE, System 1 on [x_t, plan]", "fm": "FM", "dp": "DP (LeRobot diffusion)",
     "atm": "ATM-style", "fm_affordance": "FM + affordance image", "fm_keypoints": "FM + keypoint trajectories (oracle)",
     "forge_1to6": "FORGE (1-to-6)", "forge_4to3": "FORGE (4-to-3)", "forge_6to1": "FORGE (6-to-1)",
+    "forge_tracked": "FORGE, tracked keypoints",
 }
 # the paper's success rates per tool and average (Tab. 1, 2, 3)
 PAPER = {
@@ -64,6 +68,7 @@ PAPER = {
                                  "book": 0.23, "avg": 0.21},
                   "forge_4to3": {"scoop": 0.42, "shoe": 0.23, "book": 0.42, "avg": 0.36},
                   "forge_6to1": {"book": 0.52, "avg": 0.52}},
+    "tracking": {},
 }
 # LeRobot's diffusion, sized for a CPU (a 1.5 s step at batch 64 on 2 cores; LeRobot's defaults, a
 # 264M-parameter U-Net, take ~18 s): no history as forge's cpu preset, the inputs every method gets
@@ -113,6 +118,7 @@ def methods(out: Path) -> dict[str, Method]:
         "forge_1to6": Method("forge_1to6", "forge_1to6", others),
         "forge_4to3": Method("forge_4to3", "forge", UNSEEN),
         "forge_6to1": Method("forge_6to1", "forge_6to1", ["book"]),
+        "forge_tracked": Method("forge_tracked", "forge", UNSEEN, ["--env.keypoint_source=tracked"]),
     }
 
 
@@ -267,8 +273,11 @@ def train(run: Run, args) -> None:
 
 
 # ---------------------------------------------------------------------- evaluation
+EVAL_TAGS = {"--env.oracle_keypoints=true": "_oracle", "--env.keypoint_source=tracked": "_tracked"}
+
+
 def eval_dir(method: Method, tool: str, args) -> Path:
-    tag = method.run + ("_oracle" if method.env_flags else "")
+    tag = method.run + "".join(EVAL_TAGS[f] for f in method.env_flags)
     return args.out / "eval" / tag / tool
 
 
@@ -363,6 +372,11 @@ def hypotheses(table: str, m: dict) -> dict:
         out["H2"] = {"claim": "keypoint trajectories are the best condition: FM + keypoints beats FM + affordance "
                               "image and FM", "tests": {"fm_keypoints>fm_affordance": tests[0], "fm_keypoints>fm": tests[1]},
                      "verdict": verdict(tests)}
+    if table == "tracking" and have("forge", "forge_tracked"):
+        t = compare(m["forge"], m["forge_tracked"])
+        out["tracking_cost"] = {"claim": "the simulator's exact keypoints beat the online tracker's (what deployment "
+                                         "without the simulator costs; not a paper hypothesis)",
+                                "tests": {"exact>tracked": t}, "verdict": verdict([t])}
     if table == "diversity" and have("forge_1to6", "forge_4to3", "forge_6to1"):
         tests = [compare(m["forge_4to3"], m["forge_1to6"], UNSEEN), compare(m["forge_6to1"], m["forge_4to3"], ["book"])]
         out["H4"] = {"claim": "success grows with action-labelled tool diversity (compared on the tools both are "
@@ -458,7 +472,7 @@ def parse_args(argv=None):
     p.add_argument("--dataset", type=Path, required=True, help="forge-build-sim --root (DIR_seen beside it)")
     p.add_argument("--repo-id", default=None, help="the build's --repo-id (default: read from DIR/meta)")
     p.add_argument("--out", type=Path, required=True, help="runs, evaluations and logs (outside the repo)")
-    p.add_argument("--table", default="main", choices=["main", "representation", "diversity", "all"])
+    p.add_argument("--table", default="main", choices=[*TABLES, "all"])
     p.add_argument("--preset", default="cpu", choices=["cpu", "paper"])
     p.add_argument("--methods", default=None, help="comma list: only these rows (default: the table's)")
     p.add_argument("--episodes-per-setting", type=int, default=30)

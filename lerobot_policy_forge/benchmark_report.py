@@ -15,7 +15,8 @@ from .benchmark import LABELS, TABLES, table_markdown
 
 TITLES = {"main": "Table 1: unseen-tool success, 4-to-3 (hammer, tobject, pickaxe, mustard -> scoop, shoe, book)",
           "representation": "Table 2: the condition of the execution policy (FM + ...), unseen tools",
-          "diversity": "Table 3: action-labelled tool diversity (stage 2 on 1, 4 or 6 tools)"}
+          "diversity": "Table 3: action-labelled tool diversity (stage 2 on 1, 4 or 6 tools)",
+          "tracking": "Deployment check (not in the paper): FORGE with the simulator's keypoints vs the online tracker's"}
 
 INTRO = """# Benchmark: the paper's three tables on ToolHit
 
@@ -31,7 +32,7 @@ paper's Tables 1-3 on ToolHit-v0 (strict scoring, docs/env.md), then writes
 Every run has its own LeRobot `output_dir` under `--out/runs/`; a finished run is skipped, a killed
 one continues with `--resume=true` from its last checkpoint (`--save-freq`, 250 steps: a few
 minutes), a killed evaluation is redone for that tool only, and rerunning a finished benchmark only
-rewrites the tables. Options: `--table main|representation|diversity|all`, `--methods` (a subset
+rewrites the tables. Options: `--table main|representation|diversity|tracking|all`, `--methods` (a subset
 of rows), `--preset cpu|paper`, `--steps`, `--batch-size`, `--episodes-per-setting` (30, as the
 paper), `--eval-seed` (1000; the builder's seeds are >= 100000, so evaluation never replays a
 training episode), `--device`.
@@ -52,6 +53,7 @@ all train for the same `--steps` at the same `--batch-size` on the same episodes
 | `fm_affordance` | `fm` plus the tool's affordance image (side view, hitting region red, grasp green; `python -m forge_datasets.affordance`) through its own image encoder, a time-invariant condition (Appx. A) |
 | `fm_keypoints` | System 1 conditioned on pre-extracted keypoint trajectories (`--policy.variant=gt_keypoints`): in training the demonstration's own future keypoints, in evaluation those of an MPPI demonstration planned from the same test seed, indexed by time (`--env.oracle_keypoints=true`) |
 | `forge_1to6`, `forge_6to1` | FORGE with System 1 on the hammer only (tested on the other 6) or on all but the book (tested on the book); the same System 2 (`stage1`) |
+| `forge_tracked` | the main table's FORGE checkpoint evaluated with `--env.keypoint_source=tracked`: keypoints from the online tracker a robot runs (docs/deploy.md), only the first frame's hitting and target points from the simulator |
 
 **How `atm` departs from ATM** (Wen et al. 2023): ATM's track transformer is pretrained on
 LIBERO-90 videos with CoTracker tracks of a random grid of 32 points and conditioned on language;
