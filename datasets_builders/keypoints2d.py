@@ -265,14 +265,19 @@ class TargetMatcher:
         pad = self.r + self.search
         self._pad = pad
         g = cv2.copyMakeBorder(gray0, pad, pad, pad, pad, cv2.BORDER_REPLICATE)
-        cx, cy = int(np.floor(px[0])) + pad, int(np.floor(px[1])) + pad
+        h, w = gray0.shape[:2]
+        cx = int(np.clip(np.floor(px[0]), 0, w - 1)) + pad
+        cy = int(np.clip(np.floor(px[1]), 0, h - 1)) + pad
         self.offset = np.asarray(px, np.float64) - (np.floor(px) + 0.5)  # sub-pixel part of the click
         self.template = g[cy - self.r : cy + self.r + 1, cx - self.r : cx + self.r + 1].astype(np.float32)
 
     def __call__(self, gray: np.ndarray, last: np.ndarray) -> tuple[np.ndarray, float]:
         pad, r, s = self._pad, self.r, self.search
         g = cv2.copyMakeBorder(gray, pad, pad, pad, pad, cv2.BORDER_REPLICATE).astype(np.float32)
-        cx, cy = int(np.floor(last[0])) + pad, int(np.floor(last[1])) + pad
+        # searched around the last position, kept on the image (a point that left it is searched from its edge)
+        h, w = gray.shape[:2]
+        cx = int(np.clip(np.floor(last[0]), 0, w - 1)) + pad
+        cy = int(np.clip(np.floor(last[1]), 0, h - 1)) + pad
         window = g[cy - r - s : cy + r + s + 1, cx - r - s : cx + r + s + 1]
         score = cv2.matchTemplate(window, self.template, cv2.TM_CCOEFF_NORMED)
         _, best, _, (bx, by) = cv2.minMaxLoc(score)

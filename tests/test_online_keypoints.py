@@ -79,3 +79,16 @@ def test_tracked_keypoint_source_feeds_the_tracker_not_the_simulator():
     with pytest.raises(ValueError, match="keypoint_source"):
         ToolHitEnvConfig(keypoint_source="tracked", obs_type="agent_pos")
     env.close(), exact.close()
+
+
+def test_the_target_search_stays_on_the_image_when_the_point_left_it():
+    from forge_datasets.keypoints2d import TargetMatcher
+
+    gray = np.zeros((32, 32), np.uint8)
+    gray[10:14, 20:24] = 255
+    m = TargetMatcher(gray, np.array([21.5, 11.5]), 32)
+    for last in ([-40.0, 5.0], [90.0, 90.0], [31.9, -0.1]):  # a point tracked off the image, e.g. at 32 px
+        pos, vis = m(gray, np.array(last))
+        assert pos.shape == (2,) and vis in (0.0, 1.0)
+    pos, vis = m(gray, np.array([21.5, 11.5]))
+    assert vis == 1.0 and np.allclose(pos, [21.5, 11.5], atol=0.5)
