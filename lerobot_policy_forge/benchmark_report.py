@@ -71,6 +71,9 @@ point is the `environment_state` every method gets). Human video prompts cannot 
 human videos). The oracle keypoints of `fm_keypoints` are an MPPI demonstration's from the test
 seed (the paper's "pre-extracted" trajectories); a policy that drifts from it keeps being told it.
 Stage 2 reuses each frame's System 2 plan `--policy.plan_cache_reuse` (3) times (docs/policy.md).
+Both FORGE's and LeRobot's diffusion schedulers warm the learning rate up linearly over 500 steps:
+with `--steps 500` every method trains its whole run in warm-up (the same for all, but far from
+converged), so a run at that budget compares methods early in training, not trained policies.
 
 **Hypotheses.** Each is judged on our numbers by one-sided two-proportion z-tests at 0.05:
 *held* when every comparison it needs is significant in the paper's direction, *contradicted* when
