@@ -85,6 +85,9 @@ def test_setuptools_metadata_declares_the_scene_files():
 
     cfg = tomllib.loads((REPO_ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
     assert "gym_toolhit.xmls" in cfg["packages"] and cfg["package-data"]["gym_toolhit.xmls"] == ["*.xml"]
+    # every package-data folder is a declared package: setuptools' "absent from packages" warning stays away
+    assert set(cfg["package-data"]) <= set(cfg["packages"])
+    assert (REPO_ROOT / "lerobot_forge" / "templates" / "forge_modelcard_template.md").exists()
     assert sorted(p.name for p in (REPO_ROOT / "envs" / "xmls").glob("*.xml")) == ["panda.xml", "scene.xml"]
 
 
