@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-COLOURS = [(30, 60, 255), (255, 40, 40)] + [(40, 220, 60)] * 5  # hit, target, tool points (as forge-visualize)
+from gym_toolhit.overlay import COLOURS  # (hit, target, tool points: as env.render and forge-visualize)
 
 
 class VizError(RuntimeError):

@@ -19,7 +19,7 @@ import imageio.v2 as imageio
 import numpy as np
 import torch
 
-COLOURS = [(30, 60, 255), (255, 40, 40)] + [(40, 220, 60)] * 5  # RGB: hitting point, target, tool points
+from gym_toolhit.overlay import COLOURS  # (RGB: hitting point, target, tool points; env.render's too)
 
 
 def quiet_video_encoder() -> None:
