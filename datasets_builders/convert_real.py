@@ -39,7 +39,8 @@ from gym_toolhit.toolhit import STATE_NAMES
 
 from .dataset_format import (ACTION_FEATURE, BUILD_META, ENV_STATE_FEATURE, BuildError, check_resumable, future_keypoints,
                              keypoint_features, paper_card, replace_dir, write_json_atomic)
-from .keypoints2d import CoTracker, LKTracker, ModelLoadError, Sam2Masker, grabcut_mask, tool_keypoints
+from .keypoints2d import (DEFAULT_TRACKER, TRACKERS, CoTracker, ModelLoadError, Sam2Masker, auto_mask, grabcut_mask,
+                          make_tracker, motion_mask, tool_keypoints)
 from .quiet import progress_bars_off, quiet
 from .real_io import (DEFAULT_STATE_KEYS, FLIPS, FORMATS, ConvertError, RawEpisode, clipped_count, open_input,
                       resolve_flip, state_and_actions)
@@ -161,11 +162,16 @@ def write_first_frames(episodes, out: Path) -> list[Path]:
     return written
 
 
+DEFAULT_MASK = "auto"  # benchmarks/tracking_offscene.py, docs/real_data.md
+TRACKER_NAMES = {"cotracker": "CoTracker3", "lk": "OpenCV pyramidal Lucas-Kanade with a forward-backward check",
+                 "local": "OpenCV Lucas-Kanade on points inside the tool mask, each keypoint moved with its neighbours"}
+
+
 # ---------------------------------------------------------------------------------------- converter
 class RealConverter:
     def __init__(self, input_path, fmt, annotations, root, repo_id, camera="agentview", fps=None,
                  state_keys=DEFAULT_STATE_KEYS, action_key="actions", action_convention="delta",
-                 pos_scale=0.05, rot_scale=0.5, image_size=None, mask="grabcut", tracker="lk",
+                 pos_scale=0.05, rot_scale=0.5, image_size=None, mask=DEFAULT_MASK, tracker=DEFAULT_TRACKER,
                  sam2_checkpoint=None, sam2_config=None, cotracker_hub=None, robot_type="panda",
                  quat_order="auto", flip_vertical=False):
         self.input, self.fmt = Path(input_path).resolve(), fmt
@@ -209,7 +215,7 @@ class RealConverter:
         if self._tracker is None:
             try:
                 self._masker = Sam2Masker(*self.sam2) if self.mask == "sam2" else None
-                self._tracker = CoTracker(self.cotracker_hub) if self.tracker == "cotracker" else LKTracker()
+                self._tracker = CoTracker(self.cotracker_hub) if self.tracker == "cotracker" else make_tracker(self.tracker)
             except ModelLoadError as e:
                 raise ConvertError(str(e)) from None
         return self._masker, self._tracker
@@ -235,7 +241,13 @@ class RealConverter:
         elif masker is not None:
             mask = masker(frames[0], hit, target)
         else:
-            mask = grabcut_mask(frames[0], hit, target, extra_foreground=np.array(ann["tool_points"]).reshape(-1, 2))
+            clicks = np.array(ann["tool_points"]).reshape(-1, 2)
+            if self.mask == "auto":
+                mask, _ = auto_mask(frames, hit, target, extra_foreground=clicks)
+            elif self.mask == "motion" and (m := motion_mask(frames, hit, target, extra_foreground=clicks)) is not None:
+                mask = m  # else the hitting point barely moves in this recording: GrabCut from the clicks
+            else:
+                mask = grabcut_mask(frames[0], hit, target, extra_foreground=clicks)
         if mask.sum() < MIN_MASK_PIXELS:
             raise ConvertError(f"episode {ep.name}: the tool mask has {int(mask.sum())} pixels; check hit_point, "
                                f"add tool_points (more clicks on the tool) or a mask file to its annotation")
@@ -427,7 +439,7 @@ def dataset_card_kwargs(conv: RealConverter) -> dict:
         f"{conv.fmt} recordings. Tools: {', '.join(info['tools'])}.\n\n"
         "Per episode the hitting point and the target point were annotated in the first frame; the tool mask "
         f"({conv.mask}) gave 5 tool keypoints by farthest point sampling seeded at the hitting point, and all 7 "
-        f"points were tracked through the video ({'CoTracker3' if conv.tracker == 'cotracker' else 'OpenCV pyramidal Lucas-Kanade with a forward-backward check'}).\n\n"
+        f"points were tracked through the video ({TRACKER_NAMES[conv.tracker]}).\n\n"
         f"Features: `observation.images.{conv.camera}` (video), `observation.state`, "
         "`observation.environment_state` (4): the annotated first-frame hitting and target points, `observation.keypoints` "
         "(14) pixels [hitting point, target point, 5 tool keypoints] x (x, y), `observation.keypoints_visible`, "
@@ -477,11 +489,16 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--pos-scale", type=float, default=0.05, help="absolute -> delta: metres per unit action")
     p.add_argument("--rot-scale", type=float, default=0.5, help="absolute -> delta: radians per unit action")
     p.add_argument("--image-size", help="resize the output video to N (square) or H,W pixels; keypoints follow")
-    p.add_argument("--mask", choices=("grabcut", "sam2"), default="grabcut", help="tool mask of the first frame")
+    p.add_argument("--mask", choices=("auto", "grabcut", "motion", "sam2"), default=DEFAULT_MASK,
+                   help="tool mask of the first frame: grabcut from the clicks; motion: what moves rigidly with the "
+                        "hitting point through the video, seeding GrabCut; auto: grabcut unless most of its mask never "
+                        "moves, then motion; sam2 (optional model)")
     p.add_argument("--sam2-checkpoint", help="--mask sam2: local checkpoint file")
     p.add_argument("--sam2-config", help="--mask sam2: model config name, e.g. configs/sam2.1/sam2.1_hiera_s.yaml")
-    p.add_argument("--tracker", choices=("lk", "cotracker"), default="lk",
-                   help="lk: OpenCV Lucas-Kanade, offline; cotracker: CoTracker3 (CC BY-NC 4.0, non-commercial)")
+    p.add_argument("--tracker", choices=(*TRACKERS, "cotracker"), default=DEFAULT_TRACKER,
+                   help="lk: OpenCV Lucas-Kanade with forward-backward and rigid-motion checks; local: every tool "
+                        "keypoint carried by the tool points around it (better on small tools given a good mask, "
+                        "docs/real_data.md); cotracker: CoTracker3 (CC BY-NC 4.0, non-commercial)")
     p.add_argument("--cotracker-hub", help="--tracker cotracker: local clone of facebookresearch/co-tracker")
     p.add_argument("--robot-type", default="panda", help="the dataset's robot_type; 'panda' (the Franka Emika Panda) "
                                                         "as forge-build-sim, so the two merge")

@@ -163,18 +163,15 @@ class LKTracker:
         c = cv2.goodFeaturesToTrack(gray, n, self.cfg.support_quality, 2, mask=region.astype(np.uint8))
         return np.zeros((0, 2), np.float32) if c is None else c.reshape(-1, 2) + 0.5
 
+    def online(self, frame0: np.ndarray, points: np.ndarray, tool_mask: np.ndarray,
+               target_image: np.ndarray | None = None) -> "OnlineLK":
+        return OnlineLK(self, frame0, points, tool_mask, target_image)
+
     def track(self, frames: np.ndarray, points: np.ndarray, tool_mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """frames (T, H, W, 3) uint8, points (7, 2) on frame 0 ([hitting, target, 5 tool]), tool_mask
         (H, W) of frame 0 -> tracks (T, 7, 2) pixels and visible (T, 7) in {0, 1}. Offline: the target's
         template comes from the episode's per-pixel median image; otherwise `OnlineLK`, frame by frame."""
-        grays = [cv2.cvtColor(np.ascontiguousarray(f), cv2.COLOR_RGB2GRAY) for f in frames]
-        online = OnlineLK(self, frames[0], points, tool_mask, np.median(np.stack(grays), axis=0).astype(np.uint8))
-        tracks = np.zeros((len(frames), len(points), 2), np.float32)
-        visible = np.zeros((len(frames), len(points)), np.float32)
-        tracks[0], visible[0] = online.points, online.visible
-        for t in range(1, len(frames)):
-            tracks[t], visible[t] = online.step(frames[t], gray=grays[t])
-        return tracks, visible
+        return _track_offline(self, frames, points, tool_mask)
 
     @staticmethod
     def _rigid_motion(src: np.ndarray, dst: np.ndarray, tol: float):
@@ -322,3 +319,241 @@ class CoTracker:
         with torch.no_grad():
             tracks, vis = self.model(video, queries=queries)
         return tracks[0].cpu().numpy() + 0.5, vis[0].cpu().numpy().astype(np.float32)
+
+
+
+# ---------------------------------------------------------------------------------------- motion mask
+def _grid_tracks(grays: list, step: int, fb_max: float, lk: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A grid of points on frame 0 every `step` px, tracked frame to frame (LK, forward-backward checked)
+    -> grid (N, 2), positions (T, N, 2), alive (T, N): a point stays alive until its first failed check."""
+    h, w = grays[0].shape
+    ys, xs = np.mgrid[step // 2 : h : step, step // 2 : w : step]
+    grid = np.stack([xs.ravel() + 0.5, ys.ravel() + 0.5], axis=1).astype(np.float32)
+    pos = np.zeros((len(grays), len(grid), 2), np.float32)
+    alive = np.zeros((len(grays), len(grid)), bool)
+    pos[0], alive[0] = grid, True
+    for t in range(1, len(grays)):
+        idx = np.nonzero(alive[t - 1])[0]
+        pos[t] = pos[t - 1]
+        if not len(idx):
+            break
+        p0 = pos[t - 1, idx].reshape(-1, 1, 2) - 0.5
+        p1, st1, _ = cv2.calcOpticalFlowPyrLK(grays[t - 1], grays[t], p0, None, **lk)
+        p0r, st2, _ = cv2.calcOpticalFlowPyrLK(grays[t], grays[t - 1], p1, None, **lk)
+        ok = (st1.ravel() == 1) & (st2.ravel() == 1) & (np.linalg.norm((p0r - p0).reshape(-1, 2), axis=1) <= fb_max)
+        inside = (p1[:, 0, 0] >= 0) & (p1[:, 0, 0] < w - 1) & (p1[:, 0, 1] >= 0) & (p1[:, 0, 1] < h - 1)
+        ok &= inside
+        pos[t, idx[ok]] = p1.reshape(-1, 2)[ok] + 0.5
+        alive[t, idx[ok]] = True
+    return grid, pos, alive
+
+
+def motion_mask(frames: np.ndarray, hit_px: np.ndarray, target_px: np.ndarray, iters: int = 5,
+                extra_foreground: np.ndarray | None = None, min_motion_frac: float = 0.03) -> np.ndarray | None:
+    """Tool mask (H, W) bool of frame 0 from the whole recording: the tool is what moves rigidly with the
+    hitting point. A grid of points is tracked through the video; at a few frames, the grid points near
+    the hitting point that moved are fitted with one rigid (similarity) motion, RANSAC; points that follow
+    that motion vote tool, points that stay or move otherwise vote background (the table, the target, the
+    arm's other links). The votes seed GrabCut (sure foreground / background), which places the boundary
+    by colour. For a tool that looks like the scene (a white gripper over a white table) colour alone
+    cannot; motion can. None when the hitting point barely moves in the recording, or the result is a speck
+    (then: `grabcut_mask`)."""
+    grays = [cv2.cvtColor(np.ascontiguousarray(f), cv2.COLOR_RGB2GRAY) for f in frames]
+    h, w = grays[0].shape
+    size = min(h, w)
+    lk = LKTracker()._params(frames[0].shape)
+    fb_max = max(0.5, 0.01 * size)
+    step = max(2, round(size / 48))
+    grid, pos, alive = _grid_tracks(grays, step, fb_max, lk)
+    hit = np.asarray(hit_px, np.float32)
+    near = np.linalg.norm(grid - hit, axis=1) <= 0.08 * size
+    moved_min = min_motion_frac * size
+    fg_votes = np.zeros(len(grid), int)
+    bg_votes = np.zeros(len(grid), int)
+    used = 0
+    for t in np.unique(np.linspace(1, len(frames) - 1, 12).round().astype(int)):
+        a = alive[t]
+        disp = np.linalg.norm(pos[t] - grid, axis=1)
+        seed = near & a & (disp >= moved_min)
+        if seed.sum() < 4:
+            continue
+        m, inl = cv2.estimateAffinePartial2D(grid[seed], pos[t, seed], method=cv2.RANSAC,
+                                             ransacReprojThreshold=max(1.0, 0.015 * size))
+        if m is None or inl.sum() < 4:
+            continue
+        pred = grid @ m[:, :2].T + m[:, 2]
+        err = np.linalg.norm(pos[t] - pred, axis=1)
+        motion = np.linalg.norm(pred - grid, axis=1)  # how far the tool would have carried the point
+        # chained flow drifts by a few pixels, so "follows" is judged against how far the point was carried
+        fg_votes += a & (err <= np.maximum(0.02 * size, 0.25 * motion))
+        bg_votes += a & (motion >= moved_min) & (err > np.maximum(0.04 * size, 0.5 * motion))
+        used += 1
+    if used == 0:
+        return None
+    fg = (fg_votes > bg_votes) & (fg_votes >= max(1, used // 3))
+    bg = bg_votes > fg_votes
+    m = np.full((h, w), cv2.GC_PR_BGD, np.uint8)
+    hull = np.zeros((h, w), np.uint8)
+    if fg.sum() >= 3:
+        cv2.fillConvexPoly(hull, cv2.convexHull(np.floor(grid[fg]).astype(np.int32)), 1)
+        m[hull.astype(bool)] = cv2.GC_PR_FGD
+    r = max(1, step // 2)
+    for (x, y) in np.floor(grid[bg]).astype(int):
+        m[max(0, y - r) : y + r + 1, max(0, x - r) : x + r + 1] = cv2.GC_BGD
+    m[_disk((h, w), np.asarray(target_px), 0.04 * size)] = cv2.GC_BGD
+    for (x, y) in np.floor(grid[fg]).astype(int):
+        m[y, x] = cv2.GC_FGD
+    for p in [hit, *([] if extra_foreground is None else np.asarray(extra_foreground))]:
+        m[_disk((h, w), p, max(1.5, 0.015 * size))] = cv2.GC_FGD
+    bgd, fgd = np.zeros((1, 65)), np.zeros((1, 65))
+    cv2.setRNGSeed(0)
+    cv2.grabCut(np.ascontiguousarray(frames[0][..., ::-1]), m, None, bgd, fgd, iters, cv2.GC_INIT_WITH_MASK)
+    out = ((m == cv2.GC_FGD) | (m == cv2.GC_PR_FGD)).astype(np.uint8)
+    _, labels = cv2.connectedComponents(out, connectivity=8)
+    comp = labels == labels[_to_index(hit)]
+    return comp if comp.sum() >= max(20, 0.002 * h * w) else None  # a speck: no usable motion evidence
+
+
+
+
+def static_fraction(frames: np.ndarray, mask: np.ndarray, threshold: int = 20) -> float:
+    """The fraction of `mask` (a frame-0 tool mask) that looks in frame 0 as in the recording's per-pixel
+    median image (no colour channel differs by `threshold` or more): scene that never moved. A tool that
+    strikes moves, so a mask that is mostly static took the background (the table under a white gripper)."""
+    if not mask.any():
+        return 1.0
+    diff = np.abs(frames[0].astype(np.int16) - np.median(frames, axis=0).astype(np.int16)).max(axis=-1)
+    return float((diff[mask] < threshold).mean())
+
+
+def auto_mask(frames: np.ndarray, hit_px: np.ndarray, target_px: np.ndarray,
+              extra_foreground: np.ndarray | None = None, max_static: float = 0.5) -> tuple[np.ndarray, str]:
+    """`--mask auto` (the default): GrabCut from the clicks, unless more than `max_static` of that mask never
+    moves in the recording (`static_fraction`); then `motion_mask`, if it is less static. -> (mask, which).
+    Chosen on the robosuite recordings of benchmarks/tracking_offscene.py (seed 0): on ToolHit renders it
+    keeps GrabCut's mask on 20 of 21 episodes, on robosuite it replaces 5 of 12."""
+    gc = grabcut_mask(frames[0], hit_px, target_px, extra_foreground=extra_foreground)
+    static_gc = static_fraction(frames, gc)
+    if static_gc <= max_static:
+        return gc, "grabcut"
+    mm = motion_mask(frames, hit_px, target_px, extra_foreground=extra_foreground)
+    if mm is None or static_fraction(frames, mm) >= static_gc:
+        return gc, "grabcut"
+    return mm, "motion"
+
+class LocalRigidTracker:
+    """`--tracker local`: every tool keypoint carried by the moving points around it, never tracked itself.
+
+    A grid of points (every `step_frac` of the image side) within `radius_frac` of the 6 tool-group
+    keypoints is tracked frame to frame with a small LK window (9 px at 128 px) and the forward-backward
+    check. Each keypoint is then moved from its first-frame position by a similarity motion (LMedS) fitted
+    since frame 0 to its `k` nearest surviving grid points among those that moved (at least `moving_frac`
+    of the largest motion around it, and >= 1 px at 128 px): the camera is static, so what stays put near a
+    tool keypoint is background. Points inside the tool mask count as nearer (`mask_weight`), so a good
+    mask helps, but a bad one (a white gripper over a white table, GrabCut's mask taking the table) does
+    not drag the keypoints onto the background as it drags LK's rigid motion. This removes LK's two
+    failures on recordings unlike ToolHit's (benchmarks/tracking_offscene.py, docs/real_data.md): the
+    hitting point lies on the tool's edge by construction, where LK's window sees mostly background and,
+    along a straight edge, cannot tell the motion; and a small tool at 128 px drowns in a 15-px window.
+    The settings were chosen on one set of robosuite recordings (seed 0) and ToolHit renders and are
+    reported on another (seed 100). The target: `TargetMatcher`, as `LKTracker`."""
+
+    def __init__(self, radius_frac: float = 0.24, step_frac: float = 3 / 128, k: int = 30, window_frac: float = 0.07,
+                 fb_px: float = 1.3, moving_frac: float = 0.5, mask_weight: float = 2.0, model: str = "similarity"):
+        self.radius_frac, self.step_frac, self.k, self.window_frac = radius_frac, step_frac, k, window_frac
+        self.fb_px, self.moving_frac, self.mask_weight, self.model = fb_px, moving_frac, mask_weight, model
+
+    def online(self, frame0: np.ndarray, points: np.ndarray, tool_mask: np.ndarray,
+               target_image: np.ndarray | None = None) -> "OnlineLocal":
+        return OnlineLocal(self, frame0, points, tool_mask, target_image)
+
+    def track(self, frames: np.ndarray, points: np.ndarray, tool_mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return _track_offline(self, frames, points, tool_mask)
+
+
+def _track_offline(tracker, frames: np.ndarray, points: np.ndarray, tool_mask: np.ndarray):
+    """frames (T, H, W, 3) uint8, points (7, 2) on frame 0 ([hitting, target, 5 tool]), tool_mask (H, W) of
+    frame 0 -> tracks (T, 7, 2) pixels and visible (T, 7) in {0, 1}: the tracker's online loop over the
+    recording, the target's template cut from the recording's per-pixel median image."""
+    grays = [cv2.cvtColor(np.ascontiguousarray(f), cv2.COLOR_RGB2GRAY) for f in frames]
+    online = tracker.online(frames[0], points, tool_mask, np.median(np.stack(grays), axis=0).astype(np.uint8))
+    tracks = np.zeros((len(frames), len(points), 2), np.float32)
+    visible = np.zeros((len(frames), len(points)), np.float32)
+    tracks[0], visible[0] = online.points, online.visible
+    for t in range(1, len(frames)):
+        tracks[t], visible[t] = online.step(frames[t], gray=grays[t])
+    return tracks, visible
+
+
+class OnlineLocal:
+    """LocalRigidTracker one frame at a time (as OnlineLK for LKTracker)."""
+
+    def __init__(self, tracker: LocalRigidTracker, frame0: np.ndarray, points: np.ndarray, tool_mask: np.ndarray,
+                 target_image: np.ndarray | None = None):
+        self.tr = tr = tracker
+        self.gray = cv2.cvtColor(np.ascontiguousarray(frame0), cv2.COLOR_RGB2GRAY)
+        self.h, self.w = h, w = self.gray.shape
+        size = min(h, w)
+        win = int(np.clip(round(tr.window_frac * size) // 2 * 2 + 1, 7, 31))
+        self.lk = dict(winSize=(win, win), maxLevel=3, criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 30, 0.01))
+        self.fb_max, self.px = tr.fb_px * size / 128, size / 128  # thresholds in pixels of a 128-px image
+        step = max(1, round(tr.step_frac * size))
+        ys, xs = np.mgrid[step // 2 : h : step, step // 2 : w : step]
+        grid = np.stack([xs.ravel(), ys.ravel()], axis=1).astype(np.float32)  # OpenCV pixel coordinates
+        self.idx = np.array(TOOL_GROUP)
+        self.points = np.asarray(points, np.float32).copy()
+        self.p0 = self.points[self.idx] - 0.5
+        near = np.linalg.norm(grid[:, None] - self.p0[None], axis=-1) <= tr.radius_frac * size
+        self.s0, self.near = grid[near.any(axis=1)], near[near.any(axis=1)]
+        in_mask = np.asarray(tool_mask, bool)[self.s0[:, 1].astype(int), self.s0[:, 0].astype(int)]
+        self.weight = np.where(in_mask, tr.mask_weight, 1.0)
+        self.cur, self.alive = self.s0.copy(), np.ones(len(self.s0), bool)
+        self.last = self.p0.copy()
+        self.target = TargetMatcher(self.gray if target_image is None else target_image, points[TARGET], size)
+        self.visible = self._inside(self.points).astype(np.float32)  # frame 0: the annotation itself
+
+    def _inside(self, p: np.ndarray) -> np.ndarray:
+        return (p[:, 0] >= 0) & (p[:, 0] < self.w) & (p[:, 1] >= 0) & (p[:, 1] < self.h)
+
+    def step(self, frame: np.ndarray, gray: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """The next frame (H, W, 3) uint8 -> keypoints (7, 2) pixels and visible (7,) in {0, 1}."""
+        tr, lk = self.tr, self.lk
+        b = gray if gray is not None else cv2.cvtColor(np.ascontiguousarray(frame), cv2.COLOR_RGB2GRAY)
+        a = np.nonzero(self.alive)[0]
+        if len(a):
+            q, st1, _ = cv2.calcOpticalFlowPyrLK(self.gray, b, self.cur[a].reshape(-1, 1, 2), None, **lk)
+            r, st2, _ = cv2.calcOpticalFlowPyrLK(b, self.gray, q, None, **lk)
+            fb = np.linalg.norm((r - self.cur[a].reshape(-1, 1, 2)).reshape(-1, 2), axis=1)
+            self.cur[a] = q.reshape(-1, 2)
+            self.alive[a] = (st1.ravel() == 1) & (st2.ravel() == 1) & (fb <= self.fb_max)
+        moved = self.cur - self.s0
+        seen = np.zeros(len(self.p0), bool)
+        for i, p in enumerate(self.p0):
+            nb = np.nonzero(self.alive & self.near[:, i])[0]
+            if len(nb) < 3:
+                continue  # lost: stays where it was, not visible
+            mag = np.linalg.norm(moved[nb], axis=1)
+            moving = nb[mag >= max(self.px, tr.moving_frac * mag.max())]
+            cand = moving if len(moving) >= 3 else nb
+            chosen = cand[np.argsort(np.linalg.norm(self.s0[cand] - p, axis=1) / self.weight[cand])[: tr.k]]
+            m = None
+            if tr.model == "similarity" and len(chosen) >= 4:
+                m, _ = cv2.estimateAffinePartial2D(self.s0[chosen], self.cur[chosen], method=cv2.LMEDS)
+            self.last[i] = p + np.median(moved[chosen], axis=0) if m is None else p @ m[:, :2].T + m[:, 2]
+            seen[i] = True
+        pts, vis = self.points.copy(), self.visible.copy()
+        pts[self.idx] = self.last + 0.5
+        vis[self.idx] = self._inside(pts[self.idx]) & seen
+        pts[TARGET], vis[TARGET] = self.target(b, self.points[TARGET])
+        self.points, self.visible, self.gray = pts.astype(np.float32), vis.astype(np.float32), b
+        return self.points.copy(), self.visible.copy()
+
+
+# ---------------------------------------------------------------------------------------- registry
+# forge-convert-real --tracker: the offline trackers (CoTracker aside), by name
+TRACKERS = {"lk": LKTracker, "local": LocalRigidTracker}
+DEFAULT_TRACKER = "local"  # benchmarks/tracking_offscene.py and tracking_accuracy.py, docs/real_data.md
+
+
+def make_tracker(name: str, **kw):
+    return TRACKERS[name](**kw)

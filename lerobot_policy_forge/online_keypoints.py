@@ -6,9 +6,10 @@ points) at every step; outside the simulator nothing measures them. `OnlineKeypo
 way forge-convert-real does offline, one frame at a time: on the first frame of an episode, the
 annotated hitting and target points (clicked by the operator, as for a recording) and a GrabCut tool
 mask give the 5 tool points (farthest-point sampling from the hitting point); every later frame, the
-rigid-tool Lucas-Kanade tracker (`forge_datasets.keypoints2d.OnlineLK`, the loop of the offline tracker)
-moves them and template matching keeps the target. Only the target's template differs from the offline
-conversion: from the first frame, where offline uses the recording's median image.
+converter's default tracker (`forge_datasets.keypoints2d.DEFAULT_TRACKER`; its online loop, e.g.
+`OnlineLocal`, is the offline tracker's loop) moves them and template matching keeps the target. Only the
+target's template differs from the offline conversion: from the first frame, where offline uses the
+recording's median image.
 
 `ForgeOnlineKeypointsStep` is the same as a LeRobot observation processor step (registered as
 `forge_online_keypoints`) for a robot observation pipeline (docs/deploy.md).
@@ -27,14 +28,15 @@ class OnlineKeypoints:
     Frames (H, W, 3) uint8 RGB at the policy's image size; points in those pixels (x right, y down)."""
 
     def __init__(self, tracker=None):
-        from forge_datasets.keypoints2d import LKTracker
+        """tracker: a `forge_datasets.keypoints2d` tracker (default: the converter's default, `DEFAULT_TRACKER`)"""
+        from forge_datasets.keypoints2d import DEFAULT_TRACKER, make_tracker
 
-        self.tracker = tracker or LKTracker()
+        self.tracker = tracker or make_tracker(DEFAULT_TRACKER)
         self._lk = None
         self.environment_state = None
 
     def start(self, frame0: np.ndarray, hit_px, target_px, tool_mask: np.ndarray | None = None) -> dict:
-        from forge_datasets.keypoints2d import OnlineLK, grabcut_mask, tool_keypoints
+        from forge_datasets.keypoints2d import grabcut_mask, tool_keypoints
 
         hit, target = np.asarray(hit_px, np.float32), np.asarray(target_px, np.float32)
         h, w = frame0.shape[:2]
@@ -44,7 +46,7 @@ class OnlineKeypoints:
                                  "on the image the policy sees (x right, y down)")
         mask = grabcut_mask(frame0, hit, target) if tool_mask is None else tool_mask.astype(bool)
         points = np.vstack([hit, target, tool_keypoints(mask, hit)]).astype(np.float32)
-        self._lk = OnlineLK(self.tracker, frame0, points, mask)
+        self._lk = self.tracker.online(frame0, points, mask)
         self.environment_state = np.concatenate([hit, target]).astype(np.float32)
         return self._out(self._lk.points, self._lk.visible)
 

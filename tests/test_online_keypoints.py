@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from forge_datasets.export_sim import record_episodes
-from forge_datasets.keypoints2d import LKTracker, OnlineLK, grabcut_mask, tool_keypoints
+from forge_datasets.keypoints2d import TRACKERS, OnlineLK, OnlineLocal, grabcut_mask, make_tracker, tool_keypoints
 
 
 @pytest.fixture(scope="module")
@@ -20,11 +20,13 @@ def first_frame_points(e):
     return np.vstack([hit, tgt, tool_keypoints(mask, hit)]), mask
 
 
-def test_the_online_tracker_is_the_offline_one_frame_by_frame(episode):
+@pytest.mark.parametrize("name", list(TRACKERS))
+def test_the_online_tracker_is_the_offline_one_frame_by_frame(name, episode):
     points, mask = first_frame_points(episode)
-    tracks, visible = LKTracker().track(episode.frames, points, mask)
+    tracks, visible = make_tracker(name).track(episode.frames, points, mask)
     median = np.median(np.stack([cv2.cvtColor(f, cv2.COLOR_RGB2GRAY) for f in episode.frames]), axis=0).astype(np.uint8)
-    online = OnlineLK(LKTracker(), episode.frames[0], points, mask, median)  # the offline target reference
+    online = make_tracker(name).online(episode.frames[0], points, mask, median)  # the offline target reference
+    assert type(online) is {"lk": OnlineLK, "local": OnlineLocal}[name]
     steps = [online.step(f) for f in episode.frames[1:]]
     np.testing.assert_array_equal(np.stack([s[0] for s in steps]), tracks[1:])
     np.testing.assert_array_equal(np.stack([s[1] for s in steps]), visible[1:])

@@ -14,6 +14,7 @@ import pytest
 
 from forge_datasets.build_sim import HORIZON
 from forge_datasets.convert_real import RealConverter, load_annotations, main
+from forge_datasets.keypoints2d import DEFAULT_TRACKER
 from forge_datasets.export_sim import export, record_episodes, tracking_errors, write_table
 from forge_datasets.real_io import absolute_to_delta, open_input
 from gym_toolhit import TOOLS
@@ -563,3 +564,26 @@ def test_flipped_robosuite_recordings_come_out_upright(converted, capsys):
 
     assert resolve_flip("auto", "hdf5", flipped) and not resolve_flip("auto", "hdf5", inp)
     assert not resolve_flip("no", "hdf5", flipped) and resolve_flip("yes", "folder", inp)
+
+
+@pytest.mark.parametrize("extra", [["--tracker", "lk", "--mask", "grabcut"], ["--mask", "motion"], ["--mask", "grabcut"]])
+def test_the_other_trackers_and_masks_convert_and_track_the_true_motion(extra, episodes, tmp_path, capsys):
+    """The options besides the defaults (benchmarks/tracking_offscene.py measures them all on robosuite
+    recordings) run through the converter and follow the true motion on ToolHit video; the manifest records them."""
+    inp, ann = write("hdf5", tmp_path, episodes)
+    ds = convert("hdf5", inp, ann, tmp_path / "out", *extra)
+    kps, ep_index = columns(ds, "observation.keypoints"), columns(ds, "episode_index").ravel()
+    errs = []
+    for i, e in enumerate(episodes):
+        k = kps[ep_index == i]
+        np.testing.assert_allclose(k[0, :2], np.round(e.keypoints[0, :2]), atol=1e-4)
+        errors, on_tool = tracking_errors(e, k)
+        if "motion" not in extra:  # on ToolHit the fingers move rigidly with the tool: motion takes them for it
+            assert on_tool.sum() >= 3, f"{e.name}: only {on_tool.sum()} of 5 tool keypoints on the true tool"
+        errs.append(errors)
+    errors = np.concatenate(errs)
+    print(f"{extra}: mean {errors.mean():.2f} px, p95 {np.percentile(errors, 95):.2f} px over {errors.size}")
+    assert errors.mean() < 4.0 and np.percentile(errors, 95) < 12.0
+    manifest = json.loads((tmp_path / "out.build" / "manifest.json").read_text())
+    given = dict(zip(extra[::2], extra[1::2]))
+    assert manifest["tracker"] == given.get("--tracker", DEFAULT_TRACKER) and manifest["mask"] == given["--mask"]
