@@ -42,7 +42,13 @@ def project(p_world: np.ndarray, cam_pos, cam_mat, f: float, h: int, w: int) -> 
 def main() -> None:
     import h5py
     import mujoco
-    import robosuite as suite
+
+    try:
+        import robosuite as suite
+    except ImportError:
+        raise SystemExit("record_robosuite.py: robosuite is not installed in this Python; it needs mujoco <= 3.9.0, so "
+                         "give it its own venv: python3.12 -m venv /tmp/rsvenv && /tmp/rsvenv/bin/pip install "
+                         "robosuite==1.5.2 'mujoco<=3.9.0' h5py, then run this with /tmp/rsvenv/bin/python") from None
 
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--out", type=Path, required=True)
@@ -55,7 +61,8 @@ def main() -> None:
     size = a.size
     for ci, cam in enumerate(a.cameras.split(",")):
         env = suite.make("Lift", robots="Panda", has_renderer=False, has_offscreen_renderer=False,
-                         use_camera_obs=False, control_freq=20, horizon=1000, hard_reset=False)
+                         use_camera_obs=False, control_freq=20, horizon=1000, hard_reset=False,
+                         seed=a.seed + 1000 * ci)  # robosuite draws the cube placement from it
         m = env.sim.model._model
         d = env.sim.data._data
         cam_id = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_CAMERA, cam)

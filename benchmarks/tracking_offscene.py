@@ -30,6 +30,7 @@ import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
 from forge_datasets.convert_real import DEFAULT_MASK, RealConverter  # noqa: E402
+from forge_datasets.export_sim import rigid_point_tracks  # noqa: E402
 from forge_datasets.keypoints2d import (DEFAULT_TRACKER, TRACKERS, auto_mask, grabcut_mask, make_tracker, motion_mask,
                                         tool_keypoints)  # noqa: E402
 from forge_datasets.real_io import open_input, resolve_flip  # noqa: E402
@@ -53,23 +54,10 @@ class Truth:
 
     def tracks(self, px: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """first-frame pixels (N, 2) -> true tracks (T, N, 2), truly visible (T, N) bool, body (N,)"""
-        r = np.clip(np.floor(px[:, 1]).astype(int), 0, self.h - 1)
-        c = np.clip(np.floor(px[:, 0]).astype(int), 0, self.w - 1)
-        d0 = self.depth[0, r, c]
-        pc = np.stack([(px[:, 0] - self.w / 2) * d0 / self.f, -(px[:, 1] - self.h / 2) * d0 / self.f, -d0], axis=1)
-        world = self.cam_pos + pc @ self.cam_mat.T
-        body = self.body0[r, c]
-        local = np.einsum("nji,nj->ni", self.xmat[0, body], world - self.xpos[0, body])
-        w_t = self.xpos[:, body] + np.einsum("tnij,nj->tni", self.xmat[:, body], local)
-        pc_t = (w_t - self.cam_pos) @ self.cam_mat
-        depth = -pc_t[..., 2]
-        uv = np.stack([self.w / 2 + self.f * pc_t[..., 0] / depth, self.h / 2 - self.f * pc_t[..., 1] / depth], -1)
-        inside = (uv[..., 0] >= 0) & (uv[..., 0] < self.w) & (uv[..., 1] >= 0) & (uv[..., 1] < self.h)
-        rr = np.clip(np.floor(uv[..., 1]).astype(int), 0, self.h - 1)
-        cc = np.clip(np.floor(uv[..., 0]).astype(int), 0, self.w - 1)
-        seen = self.depth[np.arange(self.T)[:, None], rr, cc]
-        visible = inside & (np.abs(seen - depth) < 0.01 + 0.01 * depth)
-        return uv, visible, body
+        body = self.body0[np.clip(np.floor(px[:, 1]).astype(int), 0, self.h - 1), np.clip(np.floor(px[:, 0]).astype(int), 0, self.w - 1)]
+        camera = {"focal_px": self.f, "pos": self.cam_pos, "mat": self.cam_mat}
+        tracks, visible = rigid_point_tracks(px, self.depth, camera, self.xpos, self.xmat, body)
+        return tracks, visible, body
 
 
 def naive_lk(frames: np.ndarray, points: np.ndarray) -> np.ndarray:
@@ -112,6 +100,9 @@ def main() -> None:
     p.add_argument("--recordings", type=Path, required=True, help="record_robosuite.py --out")
     p.add_argument("--out", type=Path, default=Path("benchmarks/results/tracking_offscene.json"))
     a = p.parse_args()
+    if not sorted(a.recordings.glob("robosuite_*.hdf5")):
+        raise SystemExit(f"--recordings {a.recordings}: no robosuite_<camera>.hdf5 there; record them first with "
+                         f"benchmarks/record_robosuite.py --out {a.recordings} (in robosuite's own venv)")
     methods = ["naive LK", *TRACKERS]
     acc = {(mk, m): {} for mk in MASKS for m in methods}
     seconds = {m: 0.0 for m in methods}

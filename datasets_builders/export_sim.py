@@ -37,6 +37,29 @@ STATE_FIELDS = {"joint_pos": (0, 7), "joint_vel": (7, 14), "eef_pos": (14, 17), 
                 "gripper_qpos": (21, 23)}
 
 
+def rigid_point_tracks(pixels0: np.ndarray, depth: np.ndarray, camera: dict, body_pos: np.ndarray, body_mat: np.ndarray,
+                       body: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The true tracks of first-frame pixels (N, 2) of a static pinhole camera (MuJoCo's: x right, y up,
+    looking down -z; camera = {focal_px, pos, mat}): each unprojected with the first frame's depth (T, H, W)
+    (metres along the view axis), fixed on its rigid body `body` (N,) (an index into body_pos (T, B, 3) and
+    body_mat (T, B, 3, 3), the bodies' poses per frame), moved with it and projected. -> tracks (T, N, 2)
+    pixels and visible (T, N): inside the image and not occluded by more than 1 cm (the rendered depth)."""
+    _, h, w = depth.shape
+    f, cam_pos, cam_mat = float(camera["focal_px"]), np.asarray(camera["pos"]), np.asarray(camera["mat"])
+    pix = np.asarray(pixels0, np.float64)
+    z = depth[0, np.floor(pix[:, 1]).astype(int), np.floor(pix[:, 0]).astype(int)].astype(np.float64)
+    world0 = cam_pos + np.stack([(pix[:, 0] - w / 2) / f * z, -(pix[:, 1] - h / 2) / f * z, -z], axis=1) @ cam_mat.T
+    local = np.einsum("nji,nj->ni", body_mat[0, body], world0 - body_pos[0, body])
+    c = (body_pos[:, body] + np.einsum("tnij,nj->tni", body_mat[:, body], local) - cam_pos) @ cam_mat
+    d = -c[..., 2]
+    tracks = np.stack([w / 2 + f * c[..., 0] / d, h / 2 - f * c[..., 1] / d], axis=-1)
+    inside = (tracks[..., 0] >= 0) & (tracks[..., 0] < w) & (tracks[..., 1] >= 0) & (tracks[..., 1] < h)
+    r = np.clip(np.floor(tracks[..., 1]).astype(int), 0, h - 1)
+    q = np.clip(np.floor(tracks[..., 0]).astype(int), 0, w - 1)
+    visible = inside & (d <= depth[np.arange(len(depth))[:, None], r, q] + 0.01)
+    return tracks.astype(np.float32), visible
+
+
 @dataclass
 class SimEpisode:
     name: str
@@ -59,29 +82,12 @@ class SimEpisode:
         depth, fixed on the tool body, moved with it and projected. -> tracks (T, N, 2), visible
         (T, N) (not occluded by 1 cm and inside the image), on_tool (N,) (pixels off the tool mask
         have no tool motion and are flagged False)."""
-        h, w = self.tool_mask.shape
-        f, cam_pos, cam_mat = self.camera["focal_px"], self.camera["pos"], self.camera["mat"]
         pix = np.asarray(pixels0, np.float64)
-        rows, cols = np.floor(pix[:, 1]).astype(int), np.floor(pix[:, 0]).astype(int)
-        on_tool = self.tool_mask[rows, cols]
-        z = self.depth[0, rows, cols]
-        cam = np.stack([(pix[:, 0] - w / 2) / f * z, -(pix[:, 1] - h / 2) / f * z, -z], axis=1)
-        world0 = cam_pos + cam @ cam_mat.T
-        pose0 = self.tool_pose[0]
-        local = (world0 - pose0[:3, 3]) @ pose0[:3, :3]
-        tracks = np.zeros((len(self.depth), len(pix), 2))
-        visible = np.zeros((len(self.depth), len(pix)), bool)
-        for t, pose in enumerate(self.tool_pose):
-            world = pose[:3, 3] + local @ pose[:3, :3].T
-            c = (world - cam_pos) @ cam_mat
-            depth = -c[:, 2]
-            px = np.stack([w / 2 + f * c[:, 0] / depth, h / 2 - f * c[:, 1] / depth], axis=1)
-            tracks[t] = px
-            inside = (px[:, 0] >= 0) & (px[:, 0] < w) & (px[:, 1] >= 0) & (px[:, 1] < h)
-            r = np.clip(np.floor(px[:, 1]).astype(int), 0, h - 1)
-            q = np.clip(np.floor(px[:, 0]).astype(int), 0, w - 1)
-            visible[t] = inside & (depth <= self.depth[t, r, q] + 0.01)
-        return tracks.astype(np.float32), visible, on_tool
+        on_tool = self.tool_mask[np.floor(pix[:, 1]).astype(int), np.floor(pix[:, 0]).astype(int)]
+        poses = np.stack(self.tool_pose)
+        tracks, visible = rigid_point_tracks(pix, np.stack(self.depth), self.camera, poses[:, None, :3, 3],
+                                             poses[:, None, :3, :3], np.zeros(len(pix), int))
+        return tracks, visible, on_tool
 
     def state(self, name: str) -> np.ndarray:
         a, b = STATE_FIELDS[name]

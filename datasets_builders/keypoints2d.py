@@ -430,8 +430,8 @@ def auto_mask(frames: np.ndarray, hit_px: np.ndarray, target_px: np.ndarray,
               extra_foreground: np.ndarray | None = None, max_static: float = 0.5) -> tuple[np.ndarray, str]:
     """`--mask auto` (the default): GrabCut from the clicks, unless more than `max_static` of that mask never
     moves in the recording (`static_fraction`); then `motion_mask`, if it is less static. -> (mask, which).
-    Chosen on the robosuite recordings of benchmarks/tracking_offscene.py (seed 0): on ToolHit renders it
-    keeps GrabCut's mask on 20 of 21 episodes, on robosuite it replaces 5 of 12."""
+    The threshold was chosen on robosuite recordings and ToolHit renders; measured in
+    benchmarks/tracking_offscene.py (which mask it picks, per episode) and tracking_accuracy.py."""
     gc = grabcut_mask(frames[0], hit_px, target_px, extra_foreground=extra_foreground)
     static_gc = static_fraction(frames, gc)
     if static_gc <= max_static:

@@ -106,7 +106,7 @@ class TrackedKeypoints(gym.Wrapper):
     """`--env.keypoint_source=tracked`: the policy is told keypoints from the online tracker a robot would run
     (`lerobot_policy_forge.online_keypoints.OnlineKeypoints`) on the camera image, not the simulator's. Only
     the first frame's hitting and target points come from the simulator, as an operator's annotation
-    would; the tool points come from a GrabCut mask of that frame, as in forge-convert-real. Goes inside
+    would; the tool points come from a GrabCut mask of that frame (forge-convert-real --mask grabcut). Goes inside
     FlatKeypoints (it writes (7, 2) keypoints)."""
 
     def __init__(self, env: gym.Env):
