@@ -237,24 +237,24 @@ class RealConverter:
             if m.shape != frames.shape[1:3]:
                 raise ConvertError(f"episode {ep.name}: annotation mask is {m.shape[1]}x{m.shape[0]}, the video "
                                    f"{frames.shape[2]}x{frames.shape[1]}")
-            mask = m > 127
+            mask, source = m > 127, "annotation"
         elif masker is not None:
-            mask = masker(frames[0], hit, target)
+            mask, source = masker(frames[0], hit, target), "sam2"
         else:
             clicks = np.array(ann["tool_points"]).reshape(-1, 2)
             if self.mask == "auto":
-                mask, _ = auto_mask(frames, hit, target, extra_foreground=clicks)
+                mask, source = auto_mask(frames, hit, target, extra_foreground=clicks)
             elif self.mask == "motion" and (m := motion_mask(frames, hit, target, extra_foreground=clicks)) is not None:
-                mask = m  # else the hitting point barely moves in this recording: GrabCut from the clicks
+                mask, source = m, "motion"  # else the hitting point barely moves in this recording: GrabCut
             else:
-                mask = grabcut_mask(frames[0], hit, target, extra_foreground=clicks)
+                mask, source = grabcut_mask(frames[0], hit, target, extra_foreground=clicks), "grabcut"
         if mask.sum() < MIN_MASK_PIXELS:
             raise ConvertError(f"episode {ep.name}: the tool mask has {int(mask.sum())} pixels; check hit_point, "
                                f"add tool_points (more clicks on the tool) or a mask file to its annotation")
         points = np.vstack([hit, target, tool_keypoints(mask, hit)]).astype(np.float32)
         tracks, visible = tracker.track(frames, points, mask)
         return {"keypoints": tracks.astype(np.float32), "visible": visible.astype(np.float32),
-                "mask": np.packbits(mask), "mask_shape": np.array(mask.shape)}
+                "mask": np.packbits(mask), "mask_shape": np.array(mask.shape), "mask_source": source}
 
     def track(self, episodes) -> None:
         self.work.mkdir(parents=True, exist_ok=True)
@@ -317,7 +317,8 @@ class RealConverter:
         for name, _ in episodes:
             with np.load(self._cache(name)) as z:
                 cached[name] = {"keypoints": z["keypoints"], "visible": z["visible"],
-                                "annotation": json.loads(str(z["annotation"]))}
+                                "annotation": json.loads(str(z["annotation"])),
+                                "mask_source": str(z["mask_source"]) if "mask_source" in z.files else None}
         names = {c["annotation"]["tool"] for c in cached.values()}
         # ToolHit's tools keep their sim index, so a merge with a forge-build-sim dataset agrees
         tools = list(TOOLS) + sorted(names - set(TOOLS))
@@ -368,7 +369,7 @@ class RealConverter:
             if ds is not None:
                 ds.finalize()
         lines = [{"episode_index": i, "source_episode": n, **cached[n]["annotation"],
-                  "length": len(cached[n]["keypoints"]),
+                  "length": len(cached[n]["keypoints"]), "mask_source": cached[n]["mask_source"],
                   "visible_fraction": float(cached[n]["visible"].mean())} for i, (n, _) in enumerate(episodes)]
         (self.tmp / "meta" / "forge_real_episodes.jsonl").write_text("".join(json.dumps(x) + "\n" for x in lines))
         (self.tmp / "meta" / "forge_real.json").write_text(json.dumps({

@@ -414,8 +414,6 @@ def motion_mask(frames: np.ndarray, hit_px: np.ndarray, target_px: np.ndarray, i
     return comp if comp.sum() >= max(20, 0.002 * h * w) else None  # a speck: no usable motion evidence
 
 
-
-
 def static_fraction(frames: np.ndarray, mask: np.ndarray, threshold: int = 20) -> float:
     """The fraction of `mask` (a frame-0 tool mask) that looks in frame 0 as in the recording's per-pixel
     median image (no colour channel differs by `threshold` or more): scene that never moved. A tool that

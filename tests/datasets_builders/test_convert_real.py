@@ -587,3 +587,6 @@ def test_the_other_trackers_and_masks_convert_and_track_the_true_motion(extra, e
     manifest = json.loads((tmp_path / "out.build" / "manifest.json").read_text())
     given = dict(zip(extra[::2], extra[1::2]))
     assert manifest["tracker"] == given.get("--tracker", DEFAULT_TRACKER) and manifest["mask"] == given["--mask"]
+    meta = [json.loads(x) for x in (tmp_path / "out" / "meta" / "forge_real_episodes.jsonl").read_text().splitlines()]
+    # which mask each episode got (motion falls back to GrabCut's where the motion gives none)
+    assert all(m["mask_source"] in ({"grabcut"} if given["--mask"] == "grabcut" else {"grabcut", "motion"}) for m in meta)
