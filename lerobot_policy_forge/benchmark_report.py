@@ -53,7 +53,7 @@ all train for the same `--steps` at the same `--batch-size` on the same episodes
 | `fm_affordance` | `fm` plus the tool's affordance image (side view, hitting region red, grasp green; `python -m forge_datasets.affordance`) through its own image encoder, a time-invariant condition (Appx. A) |
 | `fm_keypoints` | System 1 conditioned on pre-extracted keypoint trajectories (`--policy.variant=gt_keypoints`): in training the demonstration's own future keypoints, in evaluation those of an MPPI demonstration planned from the same test seed, indexed by time (`--env.oracle_keypoints=true`) |
 | `forge_1to6`, `forge_6to1` | FORGE with System 1 on the hammer only (tested on the other 6) or on all but the book (tested on the book); the same System 2 (`stage1`) |
-| `forge_tracked` | the main table's FORGE checkpoint evaluated with `--env.keypoint_source=tracked`: keypoints from the online tracker a robot runs (docs/deploy.md), only the first frame's hitting and target points from the simulator |
+| `forge_tracked` | the FORGE row's checkpoint (the main table's FORGE run, trained at the table's budget) evaluated with `--env.keypoint_source=tracked`: keypoints from the online tracker a robot runs (docs/deploy.md: `OnlineKeypoints` with the converter's default tracker), only the first frame's hitting and target points from the simulator |
 
 **How `atm` departs from ATM** (Wen et al. 2023): ATM's track transformer is pretrained on
 LIBERO-90 videos with CoTracker tracks of a random grid of 32 points and conditioned on language;
