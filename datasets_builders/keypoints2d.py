@@ -116,6 +116,17 @@ def tool_keypoints(mask: np.ndarray, hit_px: np.ndarray, n: int = N_TOOL_KEYPOIN
 
 
 # ---------------------------------------------------------------------------------------- tracking
+def _lk_forward_backward(a: np.ndarray, b: np.ndarray, p0: np.ndarray, fb_max: float, lk: dict):
+    """Pyramidal LK from grey image a to b and back: p0 (N, 2) in OpenCV's pixel coordinates (centres at
+    integers) -> (positions in b (N, 2), ok (N,): both passes found the point and the round trip missed
+    by <= fb_max px)."""
+    p0 = p0.reshape(-1, 1, 2)
+    p1, st1, _ = cv2.calcOpticalFlowPyrLK(a, b, p0, None, **lk)
+    p0r, st2, _ = cv2.calcOpticalFlowPyrLK(b, a, p1, None, **lk)
+    fb = np.linalg.norm((p0r - p0).reshape(-1, 2), axis=1)
+    return p1.reshape(-1, 2), (st1.ravel() == 1) & (st2.ravel() == 1) & (fb <= fb_max)
+
+
 @dataclass
 class LKConfig:
     window_frac: float = 0.12  # LK window, fraction of the image's short side (odd, 9..31 px)
@@ -150,12 +161,8 @@ class LKTracker:
 
     def _flow(self, a: np.ndarray, b: np.ndarray, pts: np.ndarray, fb_max: float, lk: dict):
         """pts (N, 2) in a -> (positions in b, trusted mask)"""
-        p0 = pts.reshape(-1, 1, 2).astype(np.float32) - 0.5  # OpenCV: pixel centres at integers
-        p1, st1, _ = cv2.calcOpticalFlowPyrLK(a, b, p0, None, **lk)
-        p0r, st2, _ = cv2.calcOpticalFlowPyrLK(b, a, p1, None, **lk)
-        fb = np.linalg.norm((p0r - p0).reshape(-1, 2), axis=1)
-        ok = (st1.ravel() == 1) & (st2.ravel() == 1) & (fb <= fb_max)
-        return p1.reshape(-1, 2) + 0.5, ok
+        p1, ok = _lk_forward_backward(a, b, pts.astype(np.float32) - 0.5, fb_max, lk)  # OpenCV: centres at integers
+        return p1 + 0.5, ok
 
     def _support(self, gray: np.ndarray, region: np.ndarray, n: int) -> np.ndarray:
         if n <= 0:  # no support corners: the tool's motion from its keypoints alone
@@ -321,7 +328,6 @@ class CoTracker:
         return tracks[0].cpu().numpy() + 0.5, vis[0].cpu().numpy().astype(np.float32)
 
 
-
 # ---------------------------------------------------------------------------------------- motion mask
 def _grid_tracks(grays: list, step: int, fb_max: float, lk: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """A grid of points on frame 0 every `step` px, tracked frame to frame (LK, forward-backward checked)
@@ -337,13 +343,9 @@ def _grid_tracks(grays: list, step: int, fb_max: float, lk: dict) -> tuple[np.nd
         pos[t] = pos[t - 1]
         if not len(idx):
             break
-        p0 = pos[t - 1, idx].reshape(-1, 1, 2) - 0.5
-        p1, st1, _ = cv2.calcOpticalFlowPyrLK(grays[t - 1], grays[t], p0, None, **lk)
-        p0r, st2, _ = cv2.calcOpticalFlowPyrLK(grays[t], grays[t - 1], p1, None, **lk)
-        ok = (st1.ravel() == 1) & (st2.ravel() == 1) & (np.linalg.norm((p0r - p0).reshape(-1, 2), axis=1) <= fb_max)
-        inside = (p1[:, 0, 0] >= 0) & (p1[:, 0, 0] < w - 1) & (p1[:, 0, 1] >= 0) & (p1[:, 0, 1] < h - 1)
-        ok &= inside
-        pos[t, idx[ok]] = p1.reshape(-1, 2)[ok] + 0.5
+        p1, ok = _lk_forward_backward(grays[t - 1], grays[t], pos[t - 1, idx] - 0.5, fb_max, lk)
+        ok &= (p1[:, 0] >= 0) & (p1[:, 0] < w - 1) & (p1[:, 1] >= 0) & (p1[:, 1] < h - 1)
+        pos[t, idx[ok]] = p1[ok] + 0.5
         alive[t, idx[ok]] = True
     return grid, pos, alive
 
@@ -414,14 +416,16 @@ def motion_mask(frames: np.ndarray, hit_px: np.ndarray, target_px: np.ndarray, i
     return comp if comp.sum() >= max(20, 0.002 * h * w) else None  # a speck: no usable motion evidence
 
 
-def static_fraction(frames: np.ndarray, mask: np.ndarray, threshold: int = 20) -> float:
-    """The fraction of `mask` (a frame-0 tool mask) that looks in frame 0 as in the recording's per-pixel
-    median image (no colour channel differs by `threshold` or more): scene that never moved. A tool that
-    strikes moves, so a mask that is mostly static took the background (the table under a white gripper)."""
-    if not mask.any():
-        return 1.0
-    diff = np.abs(frames[0].astype(np.int16) - np.median(frames, axis=0).astype(np.int16)).max(axis=-1)
-    return float((diff[mask] < threshold).mean())
+def static_pixels(frames: np.ndarray, threshold: int = 20) -> np.ndarray:
+    """(H, W) bool: the pixels of frame 0 that look as in the recording's per-pixel median image (no colour
+    channel differs by `threshold` or more), scene that never moved."""
+    return np.abs(frames[0].astype(np.int16) - np.median(frames, axis=0).astype(np.int16)).max(axis=-1) < threshold
+
+
+def static_fraction(static: np.ndarray, mask: np.ndarray) -> float:
+    """The fraction of `mask` (a frame-0 tool mask) on `static_pixels`. A tool that strikes moves, so a mask
+    that is mostly static took the background (the table under a white gripper)."""
+    return float(static[mask].mean()) if mask.any() else 1.0
 
 
 def auto_mask(frames: np.ndarray, hit_px: np.ndarray, target_px: np.ndarray,
@@ -431,11 +435,12 @@ def auto_mask(frames: np.ndarray, hit_px: np.ndarray, target_px: np.ndarray,
     The threshold was chosen on robosuite recordings and ToolHit renders; measured in
     benchmarks/tracking_offscene.py (which mask it picks, per episode) and tracking_accuracy.py."""
     gc = grabcut_mask(frames[0], hit_px, target_px, extra_foreground=extra_foreground)
-    static_gc = static_fraction(frames, gc)
+    static = static_pixels(frames)
+    static_gc = static_fraction(static, gc)
     if static_gc <= max_static:
         return gc, "grabcut"
     mm = motion_mask(frames, hit_px, target_px, extra_foreground=extra_foreground)
-    if mm is None or static_fraction(frames, mm) >= static_gc:
+    if mm is None or static_fraction(static, mm) >= static_gc:
         return gc, "grabcut"
     return mm, "motion"
 
@@ -519,11 +524,7 @@ class OnlineLocal:
         b = gray if gray is not None else cv2.cvtColor(np.ascontiguousarray(frame), cv2.COLOR_RGB2GRAY)
         a = np.nonzero(self.alive)[0]
         if len(a):
-            q, st1, _ = cv2.calcOpticalFlowPyrLK(self.gray, b, self.cur[a].reshape(-1, 1, 2), None, **lk)
-            r, st2, _ = cv2.calcOpticalFlowPyrLK(b, self.gray, q, None, **lk)
-            fb = np.linalg.norm((r - self.cur[a].reshape(-1, 1, 2)).reshape(-1, 2), axis=1)
-            self.cur[a] = q.reshape(-1, 2)
-            self.alive[a] = (st1.ravel() == 1) & (st2.ravel() == 1) & (fb <= self.fb_max)
+            self.cur[a], self.alive[a] = _lk_forward_backward(self.gray, b, self.cur[a], self.fb_max, lk)
         moved = self.cur - self.s0
         seen = np.zeros(len(self.p0), bool)
         for i, p in enumerate(self.p0):
