@@ -31,8 +31,7 @@ import numpy as np  # noqa: E402
 
 from forge_datasets.convert_real import DEFAULT_MASK, RealConverter  # noqa: E402
 from forge_datasets.export_sim import rigid_point_tracks  # noqa: E402
-from forge_datasets.keypoints2d import (DEFAULT_TRACKER, TRACKERS, auto_mask, grabcut_mask, make_tracker, motion_mask,
-                                        tool_keypoints)  # noqa: E402
+from forge_datasets.keypoints2d import DEFAULT_TRACKER, TRACKERS, make_mask, make_tracker, tool_keypoints  # noqa: E402
 from forge_datasets.real_io import open_input, resolve_flip  # noqa: E402
 
 
@@ -127,10 +126,9 @@ def main() -> None:
                 with np.load(conv._cache(name)) as c:
                     kps = c["keypoints"]
                     conv_mask = np.unpackbits(c["mask"])[: int(np.prod(c["mask_shape"]))].reshape(c["mask_shape"]).astype(bool)
-                gc = grabcut_mask(ep.frames[0], truth.hit, truth.target)
-                mm = motion_mask(ep.frames, truth.hit, truth.target)
-                auto, which = auto_mask(ep.frames, truth.hit, truth.target)
-                masks = {"auto": auto, "grabcut": gc, "motion": gc if mm is None else mm, "true": truth.tool_mask}
+                made = {mk: make_mask(mk, ep.frames, truth.hit, truth.target) for mk in MASKS if mk != "true"}
+                which = made["auto"][1]
+                masks = {**{mk: m for mk, (m, _) in made.items()}, "true": truth.tool_mask}
                 assert np.array_equal(conv_mask, masks[DEFAULT_MASK]), "the converter's mask is not its default's"
                 frames_total += len(ep.frames)
                 row = {"recording": f"{cam}/{name}", "frames": len(ep.frames), "auto_mask": which}

@@ -39,8 +39,8 @@ from gym_toolhit.toolhit import STATE_NAMES
 
 from .dataset_format import (ACTION_FEATURE, BUILD_META, ENV_STATE_FEATURE, BuildError, check_resumable, future_keypoints,
                              keypoint_features, paper_card, replace_dir, write_json_atomic)
-from .keypoints2d import (DEFAULT_TRACKER, TRACKERS, CoTracker, ModelLoadError, Sam2Masker, auto_mask, grabcut_mask,
-                          make_tracker, motion_mask, tool_keypoints)
+from .keypoints2d import (DEFAULT_TRACKER, MASKS, TRACKERS, CoTracker, ModelLoadError, Sam2Masker, make_mask,
+                          make_tracker, tool_keypoints)
 from .quiet import progress_bars_off, quiet
 from .real_io import (DEFAULT_STATE_KEYS, FLIPS, FORMATS, ConvertError, RawEpisode, clipped_count, open_input,
                       resolve_flip, state_and_actions)
@@ -164,7 +164,8 @@ def write_first_frames(episodes, out: Path) -> list[Path]:
 
 DEFAULT_MASK = "auto"  # benchmarks/tracking_offscene.py, docs/real_data.md
 TRACKER_NAMES = {"cotracker": "CoTracker3", "lk": "OpenCV pyramidal Lucas-Kanade with a forward-backward check",
-                 "local": "OpenCV Lucas-Kanade on points inside the tool mask, each keypoint moved with its neighbours"}
+                 "local": "OpenCV Lucas-Kanade on a grid around the tool keypoints, each keypoint moved with the grid "
+                          "points near it that moved"}
 
 
 # ---------------------------------------------------------------------------------------- converter
@@ -241,13 +242,7 @@ class RealConverter:
         elif masker is not None:
             mask, source = masker(frames[0], hit, target), "sam2"
         else:
-            clicks = np.array(ann["tool_points"]).reshape(-1, 2)
-            if self.mask == "auto":
-                mask, source = auto_mask(frames, hit, target, extra_foreground=clicks)
-            elif self.mask == "motion" and (m := motion_mask(frames, hit, target, extra_foreground=clicks)) is not None:
-                mask, source = m, "motion"  # else the hitting point barely moves in this recording: GrabCut
-            else:
-                mask, source = grabcut_mask(frames[0], hit, target, extra_foreground=clicks), "grabcut"
+            mask, source = make_mask(self.mask, frames, hit, target, np.array(ann["tool_points"]).reshape(-1, 2))
         if mask.sum() < MIN_MASK_PIXELS:
             raise ConvertError(f"episode {ep.name}: the tool mask has {int(mask.sum())} pixels; check hit_point, "
                                f"add tool_points (more clicks on the tool) or a mask file to its annotation")
@@ -490,7 +485,7 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--pos-scale", type=float, default=0.05, help="absolute -> delta: metres per unit action")
     p.add_argument("--rot-scale", type=float, default=0.5, help="absolute -> delta: radians per unit action")
     p.add_argument("--image-size", help="resize the output video to N (square) or H,W pixels; keypoints follow")
-    p.add_argument("--mask", choices=("auto", "grabcut", "motion", "sam2"), default=DEFAULT_MASK,
+    p.add_argument("--mask", choices=(*MASKS, "sam2"), default=DEFAULT_MASK,
                    help="tool mask of the first frame: grabcut from the clicks; motion: what moves rigidly with the "
                         "hitting point through the video, seeding GrabCut; auto: grabcut unless most of its mask never "
                         "moves, then motion; sam2 (optional model)")
@@ -498,8 +493,7 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--sam2-config", help="--mask sam2: model config name, e.g. configs/sam2.1/sam2.1_hiera_s.yaml")
     p.add_argument("--tracker", choices=(*TRACKERS, "cotracker"), default=DEFAULT_TRACKER,
                    help="lk: OpenCV Lucas-Kanade with forward-backward and rigid-motion checks; local: every tool "
-                        "keypoint carried by the tool points around it (better on small tools given a good mask, "
-                        "docs/real_data.md); cotracker: CoTracker3 (CC BY-NC 4.0, non-commercial)")
+                        "keypoint carried by the grid points around it that moved (docs/real_data.md); cotracker: CoTracker3 (CC BY-NC 4.0, non-commercial)")
     p.add_argument("--cotracker-hub", help="--tracker cotracker: local clone of facebookresearch/co-tracker")
     p.add_argument("--robot-type", default="panda", help="the dataset's robot_type; 'panda' (the Franka Emika Panda) "
                                                         "as forge-build-sim, so the two merge")

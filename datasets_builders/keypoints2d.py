@@ -444,6 +444,20 @@ def auto_mask(frames: np.ndarray, hit_px: np.ndarray, target_px: np.ndarray,
         return gc, "grabcut"
     return mm, "motion"
 
+
+MASKS = ("auto", "grabcut", "motion")  # forge-convert-real --mask without a model (sam2 aside)
+
+
+def make_mask(kind: str, frames: np.ndarray, hit_px: np.ndarray, target_px: np.ndarray,
+              extra_foreground: np.ndarray | None = None) -> tuple[np.ndarray, str]:
+    """The first-frame tool mask of `kind` (one of MASKS) -> (mask, the one it is: grabcut or motion).
+    motion falls back to GrabCut where the recording gives no motion evidence."""
+    if kind == "auto":
+        return auto_mask(frames, hit_px, target_px, extra_foreground)
+    if kind == "motion" and (m := motion_mask(frames, hit_px, target_px, extra_foreground=extra_foreground)) is not None:
+        return m, "motion"
+    return grabcut_mask(frames[0], hit_px, target_px, extra_foreground=extra_foreground), "grabcut"
+
 class LocalRigidTracker:
     """`--tracker local`: every tool keypoint carried by the moving points around it, never tracked itself.
 
