@@ -381,17 +381,22 @@ def test_killed_conversion_resumes_without_loss_or_duplicates(tmp_path):
     env = {**os.environ, "HF_HUB_OFFLINE": "1"}
     proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     cache = tmp_path / "out.build" / "episodes"
+
+    def finished():  # an episode being written is `NAME.npz.tmpPID.npz` (np.savez adds .npz): not finished
+        return [p for p in cache.glob("*.npz") if ".tmp" not in p.name] if cache.exists() else []
+
     deadline = time.time() + 300
-    while time.time() < deadline and not (cache.exists() and list(cache.glob("*.npz"))) and proc.poll() is None:
+    while time.time() < deadline and not finished() and proc.poll() is None:
         time.sleep(0.01)
     proc.send_signal(signal.SIGKILL)
     proc.wait()
-    done = {p.name: p.stat().st_mtime_ns for p in cache.glob("*.npz")}
+    done = {p.name: p.stat().st_mtime_ns for p in finished()}
     assert 1 <= len(done) < len(eps), f"killed too late to test a resume: {sorted(done)}"
     assert not root.exists()
     rerun = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=600)
     assert rerun.returncode == 0, rerun.stderr[-3000:]
     assert all((cache / n).stat().st_mtime_ns == t for n, t in done.items()), "finished episodes were redone"
+    assert not list(cache.glob("*.tmp*")), "the killed run's half-written episode was left behind"
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     ds = LeRobotDataset(REPO, root=root)
