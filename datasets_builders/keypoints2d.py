@@ -472,13 +472,30 @@ class LocalRigidTracker:
     failures on recordings unlike ToolHit's (benchmarks/tracking_offscene.py, docs/real_data.md): the
     hitting point lies on the tool's edge by construction, where LK's window sees mostly background and,
     along a straight edge, cannot tell the motion; and a small tool at 128 px drowns in a 15-px window.
-    The settings were chosen on one set of robosuite recordings (seed 0) and ToolHit renders and are
-    reported on another (seed 100). The target: `TargetMatcher`, as `LKTracker`."""
+    Two more checks keep it on the tool when frame-to-frame tracking loses it. `reacquire`: a lost grid
+    point that carried a keypoint is looked for again, near where the keypoint's motion puts it, from the
+    frame it was last seen in (a tool back from a short occlusion or from past the image's edge); a
+    keypoint whose carriers are all lost is lost (not visible), not sent back to its frame-0 place by the
+    background there. `redetect`: when fewer than half of the tool's frame-0 corners (anchors) are found
+    where the fit puts them, the frame-0 template of the tool (turned by up to 20 degrees, scaled 0.85-1.2)
+    is searched over the whole frame, and the tool's grid points move there if markedly more anchors
+    confirm that place (LK from frame 0, checked back) than the current one (a tool that came back far
+    from where it left, or points that slid off the tool onto the background along its silhouette).
+    The first settings were chosen on robosuite recordings and ToolHit renders, the re-detection on four
+    recording sets (seeds 0 and 100 and two unseeded); reported on another (seed 200), recorded before.
+    The target: `TargetMatcher`, as `LKTracker`."""
 
     def __init__(self, radius_frac: float = 0.24, step_frac: float = 3 / 128, k: int = 30, window_frac: float = 0.07,
-                 fb_px: float = 1.3, moving_frac: float = 0.5, mask_weight: float = 2.0, model: str = "similarity"):
+                 fb_px: float = 1.3, moving_frac: float = 0.5, mask_weight: float = 2.0, model: str = "similarity",
+                 reacquire: bool = True, reacquire_px: float = 32.0, reacquire_min: int = 6, reacquire_tol_px: float = 1.5,
+                 redetect: bool = True, anchors: int = 64, verify_px: float = 3.0, redetect_score: float = 0.5,
+                 redetect_angles: tuple = (-20, -10, 0, 10, 20), redetect_scales: tuple = (0.85, 1.0, 1.2)):
         self.radius_frac, self.step_frac, self.k, self.window_frac = radius_frac, step_frac, k, window_frac
         self.fb_px, self.moving_frac, self.mask_weight, self.model = fb_px, moving_frac, mask_weight, model
+        self.reacquire, self.reacquire_px = reacquire, reacquire_px
+        self.reacquire_min, self.reacquire_tol_px = reacquire_min, reacquire_tol_px
+        self.redetect, self.anchors, self.verify_px, self.redetect_score = redetect, anchors, verify_px, redetect_score
+        self.redetect_angles, self.redetect_scales = redetect_angles, redetect_scales
 
     def online(self, frame0: np.ndarray, points: np.ndarray, tool_mask: np.ndarray,
                target_image: np.ndarray | None = None) -> "OnlineLocal":
@@ -526,6 +543,23 @@ class OnlineLocal:
         self.weight = np.where(in_mask, tr.mask_weight, 1.0)
         self.cur, self.alive = self.s0.copy(), np.ones(len(self.s0), bool)
         self.last = self.p0.copy()
+        # re-acquisition: each grid point's last sighting (position, frame), the frames still referenced,
+        # each keypoint's last fitted motion since frame 0 and the keypoint each grid point belongs to
+        self.t, self.frames = 0, {0: self.gray}
+        self.ref_pos, self.ref_t = self.s0.copy(), np.zeros(len(self.s0), int)
+        self.motion = np.tile(np.eye(2, 3, dtype=np.float64), (len(self.p0), 1, 1))
+        self.owner = np.argmin(np.linalg.norm(self.s0[:, None] - self.p0[None], axis=-1), axis=1)
+        self.carrier = np.zeros(len(self.s0), bool)  # grid points that have moved a keypoint (on the tool)
+        self.in_mask = in_mask
+        # re-detection: corners of the tool in frame 0 (appearance anchors) and the template around them
+        self.gray0 = self.gray
+        region = (np.asarray(tool_mask, bool) & (np.linalg.norm(
+            np.stack(np.mgrid[0:h, 0:w][::-1], -1)[:, :, None] - self.p0[None, None], axis=-1).min(-1) <= tr.radius_frac * size))
+        corners = cv2.goodFeaturesToTrack(self.gray0, tr.anchors, 0.05, max(2.0, 2 * self.px), mask=region.astype(np.uint8) * 255) \
+            if tr.redetect and region.any() else None
+        self.anc = np.zeros((0, 2), np.float32) if corners is None else corners.reshape(-1, 2).astype(np.float32)
+        self.anc_owner = np.argmin(np.linalg.norm(self.anc[:, None] - self.p0[None], axis=-1), axis=1) if len(self.anc) else np.zeros(0, int)
+        self._keep_anchors(np.ones(len(self.anc), bool))
         self.target = TargetMatcher(self.gray if target_image is None else target_image, points[TARGET], size)
         self.visible = self._inside(self.points).astype(np.float32)  # frame 0: the annotation itself
 
@@ -538,7 +572,28 @@ class OnlineLocal:
         b = gray if gray is not None else cv2.cvtColor(np.ascontiguousarray(frame), cv2.COLOR_RGB2GRAY)
         a = np.nonzero(self.alive)[0]
         if len(a):
+            before = self.cur[a].copy()
             self.cur[a], self.alive[a] = _lk_forward_backward(self.gray, b, self.cur[a], self.fb_max, lk)
+            lost = a[~self.alive[a]]
+            if len(lost):  # last seen in the previous frame, there
+                self.ref_pos[lost], self.ref_t[lost] = before[~self.alive[a]], self.t
+                self.frames[self.t] = self.gray
+        seen = self._fit()
+        if len(self.anc) >= tr.reacquire_min and self._redetect(b):  # (anchors can only be dropped)
+            seen = self._fit()
+        if tr.reacquire and not self.alive[self.carrier].all():
+            self._reacquire(b, seen)
+        pts, vis = self.points.copy(), self.visible.copy()
+        pts[self.idx] = self.last + 0.5
+        vis[self.idx] = self._inside(pts[self.idx]) & seen
+        pts[TARGET], vis[TARGET] = self.target(b, self.points[TARGET])
+        self.points, self.visible, self.gray = pts.astype(np.float32), vis.astype(np.float32), b
+        self.t += 1
+        return self.points.copy(), self.visible.copy()
+
+    def _fit(self) -> np.ndarray:
+        """Each tool keypoint moved by the grid points around it that moved -> seen (6,) bool"""
+        tr = self.tr
         moved = self.cur - self.s0
         seen = np.zeros(len(self.p0), bool)
         for i, p in enumerate(self.p0):
@@ -547,19 +602,160 @@ class OnlineLocal:
                 continue  # lost: stays where it was, not visible
             mag = np.linalg.norm(moved[nb], axis=1)
             moving = nb[mag >= max(self.px, tr.moving_frac * mag.max())]
+            if len(moving) >= 3:
+                self.carrier[moving] = True
+            elif tr.reacquire and self.carrier[self.near[:, i]].any() and not (self.alive & self.carrier)[nb].any():
+                continue  # every point that carried it is lost (the tool left the image): lost, not back at frame 0
             cand = moving if len(moving) >= 3 else nb
             chosen = cand[np.argsort(np.linalg.norm(self.s0[cand] - p, axis=1) / self.weight[cand])[: tr.k]]
             m = None
             if tr.model == "similarity" and len(chosen) >= 4:
                 m, _ = cv2.estimateAffinePartial2D(self.s0[chosen], self.cur[chosen], method=cv2.LMEDS)
-            self.last[i] = p + np.median(moved[chosen], axis=0) if m is None else p @ m[:, :2].T + m[:, 2]
+            if m is None:
+                m = np.hstack([np.eye(2), np.median(moved[chosen], axis=0)[:, None]])
+            self.last[i], self.motion[i] = p @ m[:, :2].T + m[:, 2], m
             seen[i] = True
-        pts, vis = self.points.copy(), self.visible.copy()
-        pts[self.idx] = self.last + 0.5
-        vis[self.idx] = self._inside(pts[self.idx]) & seen
-        pts[TARGET], vis[TARGET] = self.target(b, self.points[TARGET])
-        self.points, self.visible, self.gray = pts.astype(np.float32), vis.astype(np.float32), b
-        return self.points.copy(), self.visible.copy()
+        return seen
+
+    def _from_frame0(self, b: np.ndarray, src: np.ndarray, guess: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """LK from frame 0's points src (N, 2) into b, started at guess (N, 2), checked back to frame 0 ->
+        (found (N, 2), ok (N,): both passes found it, the way back (started at src) within the FB threshold,
+        and it stayed within `verify_px` of the guess)"""
+        if not len(src):
+            return np.zeros((0, 2), np.float32), np.zeros(0, bool)
+        p0 = src.reshape(-1, 1, 2).astype(np.float32)
+        # one pyramid level: the guess is a few pixels off at most, and coarse levels would match the whole
+        # scene (its background is not frame 0's any more) and pull the points away from it
+        lk = {**self.lk, "maxLevel": 1}
+        p1, st1, _ = cv2.calcOpticalFlowPyrLK(self.gray0, b, p0, guess.reshape(-1, 1, 2).astype(np.float32).copy(),
+                                              flags=cv2.OPTFLOW_USE_INITIAL_FLOW, **lk)
+        p0r, st2, _ = cv2.calcOpticalFlowPyrLK(b, self.gray0, p1, p0.copy(), flags=cv2.OPTFLOW_USE_INITIAL_FLOW, **lk)
+        p1 = p1.reshape(-1, 2)
+        ok = ((st1.ravel() == 1) & (st2.ravel() == 1) & (np.linalg.norm(p0r.reshape(-1, 2) - src, axis=1) <= self.fb_max)
+              & (np.linalg.norm(p1 - guess, axis=1) <= self.tr.verify_px * self.px))
+        return p1, ok
+
+    def _keep_anchors(self, keep: np.ndarray) -> None:
+        """keeps the anchors `keep` (bool) and cuts the template around them from frame 0"""
+        self.anc, self.anc_owner = self.anc[keep], self.anc_owner[keep]
+        self.templates = []  # (template, the frame-0 -> template motion): the tool turned and scaled in the image
+        if len(self.anc) >= self.tr.reacquire_min:
+            pad = max(2, round(4 * self.px))
+            lo, hi = self.anc.min(0) - pad, self.anc.max(0) + pad
+            centre, half = (lo + hi) / 2, (hi - lo) / 2
+            for angle in self.tr.redetect_angles:
+                for scale in self.tr.redetect_scales:
+                    m = cv2.getRotationMatrix2D((float(centre[0]), float(centre[1])), angle, scale)
+                    hw = np.ceil(half * scale).astype(int)
+                    m[:, 2] += hw - centre  # the template's top-left corner at (0, 0)
+                    t = cv2.warpAffine(self.gray0, m, (int(2 * hw[0] + 1), int(2 * hw[1] + 1)), flags=cv2.INTER_LINEAR,
+                                       borderMode=cv2.BORDER_REPLICATE)
+                    if t.shape[0] < self.h and t.shape[1] < self.w:
+                        self.templates.append((t, m))
+
+    def _redetect(self, b: np.ndarray) -> bool:
+        """Finds the tool again where frame-to-frame tracking has lost it or slid off it (onto the background
+        along its silhouette, which the forward-backward check cannot see): the frame-0 template of the tool
+        is matched over the whole frame, and the tool's frame-0 corners (anchors) are looked for there and
+        where the current fit puts them, each with LK from frame 0 and checked back. When markedly more
+        anchors confirm the template's place (at least `reacquire_min`, twice the current fit's, one
+        similarity motion by RANSAC) and it is not the current one, the tool's grid points are moved there
+        (kept where LK from frame 0 confirms them, the carriers that do not, dropped) -> True. Whenever the
+        current fit is confirmed as well, nothing changes: a tool that has turned in depth since frame 0
+        confirms neither, and frame-to-frame tracking goes on."""
+        tr, px = self.tr, self.px
+        m = self.motion[self.anc_owner]
+        cur = np.einsum("nij,nj->ni", m[:, :, :2], self.anc) + m[:, :, 2]
+        away = np.nonzero(np.linalg.norm(cur - self.anc, axis=1) > 2 * tr.verify_px * px)[0]
+        if len(away):
+            # its keypoint has moved away from where it was in frame 0: an anchor still found there is
+            # background (a mask that took some of the table), dropped, or the template would find the tool home
+            still = np.zeros(len(self.anc), bool)
+            still[away] = self._from_frame0(b, self.anc[away], self.anc[away])[1]
+            if still.any():
+                self._keep_anchors(~still)
+                if len(self.anc) < tr.reacquire_min:
+                    return False
+                cur = cur[~still]
+        ok_cur = self._from_frame0(b, self.anc, cur)[1]
+        n_cur = int(ok_cur.sum())
+        if n_cur >= len(self.anc) // 2:
+            return False  # the current fit holds: no search
+        if not self.templates:
+            return False
+        best = max(((cv2.minMaxLoc(cv2.matchTemplate(b, t, cv2.TM_CCOEFF_NORMED))[1:4:2], m) for t, m in self.templates),
+                   key=lambda x: x[0][0])
+        (score, loc), m = best
+        if score < tr.redetect_score:
+            return False
+        guess = (self.anc @ m[:, :2].T + m[:, 2] + np.array(loc, np.float32)).astype(np.float32)
+        found, ok = self._from_frame0(b, self.anc, guess)
+        if ok.sum() < tr.reacquire_min:
+            return False
+        M, inl = cv2.estimateAffinePartial2D(self.anc[ok], found[ok], method=cv2.RANSAC,
+                                             ransacReprojThreshold=tr.reacquire_tol_px * px)
+        if M is None:
+            return False
+        # evidence: only the anchors that the two places put apart tell them apart
+        apart = np.linalg.norm(self.anc @ M[:, :2].T + M[:, 2] - cur, axis=1) > tr.verify_px * px
+        n_new = int((apart[ok] & (inl.ravel() == 1)).sum())
+        if n_new < max(tr.reacquire_min, 2 * int((ok_cur & apart).sum()) + 1):
+            return False
+        cand = np.nonzero(self.carrier | self.in_mask)[0]
+        g, okg = self._from_frame0(b, self.s0[cand], self.s0[cand] @ M[:, :2].T + M[:, 2])
+        if okg.sum() < tr.reacquire_min:
+            return False
+        self.cur[cand[okg]], self.alive[cand[okg]], self.carrier[cand[okg]] = g[okg], True, True
+        drop = cand[~okg & self.carrier[cand]]
+        self.alive[drop], self.carrier[drop] = False, False
+        self.motion[:] = M
+        return True
+
+    def _reacquire(self, b: np.ndarray, seen: np.ndarray) -> None:
+        """Brings lost tool points back when the tool shows again (it left the image, was occluded, LK lost
+        it), for the next frames' fits: a lost grid point that has carried a keypoint (it moved with the
+        tool) is looked for with LK from the frame it was last seen in, starting where its keypoint's motion
+        since frame 0 puts it now (the last one fitted, for a keypoint with no support left), and checked
+        back (forward-backward). It comes back if it lies within `reacquire_tol_px` of that motion (a
+        keypoint still tracked this frame), or (a lost keypoint, whose last motion is stale) if at least
+        `reacquire_min` found points of the keypoint agree on one similarity motion (RANSAC): a few points
+        matched on a plain table do not bring a keypoint back."""
+        tr, px = self.tr, self.px
+        dead = np.nonzero(~self.alive & self.carrier)[0]
+        m = self.motion[self.owner[dead]]
+        pred = np.einsum("nij,nj->ni", m[:, :, :2], self.s0[dead]) + m[:, :, 2]
+        half = self.lk["winSize"][0] / 2
+        inside = (pred[:, 0] >= half) & (pred[:, 0] < self.w - half) & (pred[:, 1] >= half) & (pred[:, 1] < self.h - half)
+        dead, pred = dead[inside], pred[inside].astype(np.float32)
+        found, ok = np.zeros((len(dead), 2), np.float32), np.zeros(len(dead), bool)
+        for t in np.unique(self.ref_t[dead]):
+            sel = np.nonzero(self.ref_t[dead] == t)[0]
+            ref, p0 = self.frames[t], self.ref_pos[dead[sel]].reshape(-1, 1, 2).astype(np.float32)
+            p1, st1, _ = cv2.calcOpticalFlowPyrLK(ref, b, p0, pred[sel].reshape(-1, 1, 2).copy(),
+                                                  flags=cv2.OPTFLOW_USE_INITIAL_FLOW, **self.lk)
+            p0r, st2, _ = cv2.calcOpticalFlowPyrLK(b, ref, p1, p0.copy(), flags=cv2.OPTFLOW_USE_INITIAL_FLOW, **self.lk)
+            found[sel] = p1 = p1.reshape(-1, 2)
+            fb = np.linalg.norm(p0r.reshape(-1, 2) - p0.reshape(-1, 2), axis=1)
+            ok[sel] = (st1.ravel() == 1) & (st2.ravel() == 1) & (fb <= self.fb_max)
+        tol = tr.reacquire_tol_px * px
+        for i in np.unique(self.owner[dead[ok]]):
+            cand = np.nonzero(ok & (self.owner[dead] == i))[0]
+            if seen[i]:
+                back = np.linalg.norm(found[cand] - pred[cand], axis=1) <= tol
+            else:
+                near = np.linalg.norm(found[cand] - pred[cand], axis=1) <= tr.reacquire_px * px
+                cand = cand[near]
+                if len(cand) < tr.reacquire_min:
+                    continue
+                mi, inl = cv2.estimateAffinePartial2D(self.s0[dead[cand]], found[cand], method=cv2.RANSAC,
+                                                      ransacReprojThreshold=tol)
+                back = np.zeros(len(cand), bool) if mi is None else inl.ravel() == 1
+                if back.sum() < tr.reacquire_min:
+                    continue
+            j = dead[cand[back]]
+            self.cur[j], self.alive[j] = found[cand[back]], True
+        still = set(self.ref_t[~self.alive].tolist())
+        self.frames = {t: g for t, g in self.frames.items() if t in still or t == 0}
 
 
 # ---------------------------------------------------------------------------------------- registry

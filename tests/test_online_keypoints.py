@@ -94,3 +94,49 @@ def test_the_target_search_stays_on_the_image_when_the_point_left_it():
         assert pos.shape == (2,) and vis in (0.0, 1.0)
     pos, vis = m(gray, np.array([21.5, 11.5]))
     assert vis == 1.0 and np.allclose(pos, [21.5, 11.5], atol=0.5)
+
+
+def leaving_and_returning(shift: int, size=128, seed=0):
+    """A textured rigid 'tool' that moves up out of the image, `shift` px to the right out there, and straight back, over
+    a smooth background with a static textured target -> frames (T, H, W, 3) uint8, the true hitting point (T, 2)
+    (the tool's bottom-left corner), the target point, the first frame's tool mask."""
+    rng = np.random.default_rng(seed)
+    tool = cv2.resize(rng.integers(0, 256, (10, 15), dtype=np.uint8), (30, 20), interpolation=cv2.INTER_NEAREST)
+    yy, xx = np.mgrid[0:size, 0:size]
+    background = (90 + 60 * np.sin(xx / 23.0) * np.cos(yy / 31.0)).astype(np.uint8)
+    background[90:106, 40:56] = cv2.resize(rng.integers(0, 256, (4, 4), dtype=np.uint8), (16, 16), interpolation=cv2.INTER_NEAREST)
+    path = [(50, 40 - 3 * t) for t in range(22)] + [(50 + round(t * shift / 8), -26) for t in range(1, 9)]
+    path += [(50 + shift, -26 + 3 * t) for t in range(1, 17)]
+    path += [(50 + shift, 22)] * 10
+    frames, hits = [], []
+    for x, y in path:
+        f = background.copy()
+        y0, y1 = max(y, 0), min(y + 20, size)
+        if y1 > y0:
+            f[y0:y1, x : x + 30] = tool[y0 - y : y1 - y]
+        frames.append(np.repeat(f[..., None], 3, axis=2))
+        hits.append((x + 0.5, y + 19.5))
+    mask = np.zeros((size, size), bool)
+    mask[40:60, 50:80] = True
+    return np.stack(frames), np.array(hits, np.float32), np.array([48.5, 98.5], np.float32), mask
+
+
+@pytest.mark.parametrize("shift", [16, 44])
+def test_a_tool_that_leaves_the_image_is_found_again_when_it_returns(shift):
+    from forge_datasets.keypoints2d import LocalRigidTracker
+
+    frames, hits, target, mask = leaving_and_returning(shift)
+    points = np.vstack([hits[0], target, tool_keypoints(mask, hits[0])]).astype(np.float32)
+    tracks, visible = make_tracker("local").track(frames, points, mask)
+    err = np.linalg.norm(tracks[:, 0] - hits, axis=-1)
+    assert err[:15].max() < 1.5, err[:15]  # tracked on the way out
+    assert not visible[22:30, 0].any()  # out of the image: not visible
+    assert err[-10:].max() < 1.5 and visible[-10:, 0].all(), err[-10:]  # found again, `shift` px from where it left
+    assert np.abs(tracks[:, 1] - target).max() < 0.5  # the static target stays put
+    # without either the hitting point goes back to where it was in frame 0 (the background there stays put)
+    old, old_visible = LocalRigidTracker(reacquire=False, redetect=False).track(frames, points, mask)
+    assert np.linalg.norm(old[-10:, 0] - hits[-10:], axis=-1).min() > 10 and old_visible[22:30, 0].all()
+    # near where it left, the lost points are picked up again; far from it, only the template search finds it
+    near, _ = LocalRigidTracker(redetect=False).track(frames, points, mask)
+    found_near = np.linalg.norm(near[-10:, 0] - hits[-10:], axis=-1).max() < 1.5
+    assert found_near == (shift < 32)
