@@ -640,17 +640,21 @@ class OnlineLocal:
         self.anc, self.anc_owner = self.anc[keep], self.anc_owner[keep]
         self.templates = []  # (template, the frame-0 -> template motion): the tool turned and scaled in the image
         if len(self.anc) >= self.tr.reacquire_min:
-            pad = max(2, round(4 * self.px))
-            lo, hi = self.anc.min(0) - pad, self.anc.max(0) + pad
+            # searched at <= 128 px on the short side: 15 templates over a 640-px frame would cost ~10x more
+            self.search_f = f = min(1.0, 128 / min(self.h, self.w))
+            g0 = self.gray0 if f == 1 else cv2.resize(self.gray0, None, fx=f, fy=f, interpolation=cv2.INTER_AREA)
+            anc = (self.anc + 0.5) * f - 0.5
+            pad = 4
+            lo, hi = anc.min(0) - pad, anc.max(0) + pad
             centre, half = (lo + hi) / 2, (hi - lo) / 2
             for angle in self.tr.redetect_angles:
                 for scale in self.tr.redetect_scales:
                     m = cv2.getRotationMatrix2D((float(centre[0]), float(centre[1])), angle, scale)
                     hw = np.ceil(half * scale).astype(int)
                     m[:, 2] += hw - centre  # the template's top-left corner at (0, 0)
-                    t = cv2.warpAffine(self.gray0, m, (int(2 * hw[0] + 1), int(2 * hw[1] + 1)), flags=cv2.INTER_LINEAR,
+                    t = cv2.warpAffine(g0, m, (int(2 * hw[0] + 1), int(2 * hw[1] + 1)), flags=cv2.INTER_LINEAR,
                                        borderMode=cv2.BORDER_REPLICATE)
-                    if t.shape[0] < self.h and t.shape[1] < self.w:
+                    if t.shape[0] < g0.shape[0] and t.shape[1] < g0.shape[1]:
                         self.templates.append((t, m))
 
     def _redetect(self, b: np.ndarray) -> bool:
@@ -683,12 +687,15 @@ class OnlineLocal:
             return False  # the current fit holds: no search
         if not self.templates:
             return False
-        best = max(((cv2.minMaxLoc(cv2.matchTemplate(b, t, cv2.TM_CCOEFF_NORMED))[1:4:2], m) for t, m in self.templates),
+        f = self.search_f
+        bs = b if f == 1 else cv2.resize(b, None, fx=f, fy=f, interpolation=cv2.INTER_AREA)
+        best = max(((cv2.minMaxLoc(cv2.matchTemplate(bs, t, cv2.TM_CCOEFF_NORMED))[1:4:2], m) for t, m in self.templates),
                    key=lambda x: x[0][0])
         (score, loc), m = best
         if score < tr.redetect_score:
             return False
-        guess = (self.anc @ m[:, :2].T + m[:, 2] + np.array(loc, np.float32)).astype(np.float32)
+        anc = (self.anc + 0.5) * f - 0.5
+        guess = ((anc @ m[:, :2].T + m[:, 2] + np.array(loc, np.float32) + 0.5) / f - 0.5).astype(np.float32)
         found, ok = self._from_frame0(b, self.anc, guess)
         if ok.sum() < tr.reacquire_min:
             return False

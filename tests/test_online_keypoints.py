@@ -121,22 +121,26 @@ def leaving_and_returning(shift: int, size=128, seed=0):
     return np.stack(frames), np.array(hits, np.float32), np.array([48.5, 98.5], np.float32), mask
 
 
-@pytest.mark.parametrize("shift", [16, 44])
-def test_a_tool_that_leaves_the_image_is_found_again_when_it_returns(shift):
+@pytest.mark.parametrize("shift,k", [(16, 1), (44, 1), (44, 3)])  # k: the same scene at k x 128 px (searched at 128)
+def test_a_tool_that_leaves_the_image_is_found_again_when_it_returns(shift, k):
     from forge_datasets.keypoints2d import LocalRigidTracker
 
     frames, hits, target, mask = leaving_and_returning(shift)
+    if k > 1:
+        frames = np.stack([cv2.resize(f, None, fx=k, fy=k, interpolation=cv2.INTER_LINEAR) for f in frames])
+        mask = np.kron(mask, np.ones((k, k), bool))
+        hits, target = hits * k, target * k
     points = np.vstack([hits[0], target, tool_keypoints(mask, hits[0])]).astype(np.float32)
     tracks, visible = make_tracker("local").track(frames, points, mask)
-    err = np.linalg.norm(tracks[:, 0] - hits, axis=-1)
+    err = np.linalg.norm(tracks[:, 0] - hits, axis=-1) / k  # in pixels of the 128-px image
     assert err[:15].max() < 1.5, err[:15]  # tracked on the way out
     assert not visible[22:30, 0].any()  # out of the image: not visible
     assert err[-10:].max() < 1.5 and visible[-10:, 0].all(), err[-10:]  # found again, `shift` px from where it left
-    assert np.abs(tracks[:, 1] - target).max() < 0.5  # the static target stays put
+    assert np.abs(tracks[:, 1] - target).max() < 0.5 * k  # the static target stays put
     # without either the hitting point goes back to where it was in frame 0 (the background there stays put)
     old, old_visible = LocalRigidTracker(reacquire=False, redetect=False).track(frames, points, mask)
-    assert np.linalg.norm(old[-10:, 0] - hits[-10:], axis=-1).min() > 10 and old_visible[22:30, 0].all()
+    assert np.linalg.norm(old[-10:, 0] - hits[-10:], axis=-1).min() / k > 10 and old_visible[22:30, 0].all()
     # near where it left, the lost points are picked up again; far from it, only the template search finds it
     near, _ = LocalRigidTracker(redetect=False).track(frames, points, mask)
-    found_near = np.linalg.norm(near[-10:, 0] - hits[-10:], axis=-1).max() < 1.5
+    found_near = np.linalg.norm(near[-10:, 0] - hits[-10:], axis=-1).max() / k < 1.5
     assert found_near == (shift < 32)
