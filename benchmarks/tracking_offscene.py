@@ -11,6 +11,9 @@ against the true motion of each first-frame pixel, over the frames where that po
 point type: the hitting point (on a finger tip), the 5 tool keypoints (those the converter put on the true
 gripper; a point on the arm or the table is counted apart), the target (on the cube, static until struck).
 "Moving" = hitting point + tool keypoints. Also the GrabCut mask's IoU against the true gripper.
+An episode the converter would refuse (its default mask smaller than MIN_MASK_PIXELS) gets one more click
+on the tool, as the converter's error message asks (the true gripper pixel nearest the gripper's centre),
+for every mask; the JSON lists them (`tool_clicks_added`).
 """
 
 from __future__ import annotations
@@ -29,7 +32,7 @@ os.environ.setdefault("HF_HUB_OFFLINE", "1")
 import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
-from forge_datasets.convert_real import DEFAULT_MASK, RealConverter  # noqa: E402
+from forge_datasets.convert_real import DEFAULT_MASK, MIN_MASK_PIXELS, RealConverter  # noqa: E402
 from forge_datasets.export_sim import rigid_point_tracks  # noqa: E402
 from forge_datasets.keypoints2d import DEFAULT_TRACKER, TRACKERS, make_mask, make_tracker, tool_keypoints  # noqa: E402
 from forge_datasets.real_io import open_input, resolve_flip  # noqa: E402
@@ -112,10 +115,20 @@ def main() -> None:
         flip = resolve_flip("auto", "hdf5", h5)
         _, listing = open_input("hdf5", h5, cam, None, flip_vertical=flip)
         truths = {name: Truth(z, name) for name, _ in listing}
+        # where the converter would refuse an episode (its default mask too small), one more click on the tool,
+        # as its error message asks: the true gripper pixel nearest the gripper's centre; every mask gets it
+        clicks = {}
+        for name, load in listing:
+            t = truths[name]
+            if make_mask(DEFAULT_MASK, load().frames, t.hit, t.target)[0].sum() < MIN_MASK_PIXELS:
+                ys, xs = np.nonzero(t.tool_mask)
+                i = np.argmin((xs - xs.mean()) ** 2 + (ys - ys.mean()) ** 2)
+                clicks[name] = np.array([[xs[i] + 0.5, ys[i] + 0.5]])
         with tempfile.TemporaryDirectory() as tmp:
             ann = Path(tmp) / "ann.json"
             ann.write_text(json.dumps({"episodes": {n: {"hit_point": t.hit.tolist(), "target_point": t.target.tolist(),
-                                                        "tool": "gripper"} for n, t in truths.items()}}))
+                                                        "tool": "gripper", **({"tool_points": clicks[n].tolist()} if n in clicks else {})}
+                                                    for n, t in truths.items()}}))
             # the converter's own tracking phase, defaults but for the camera (auto flip: upright frames)
             conv = RealConverter(h5, "hdf5", ann, Path(tmp) / "out", "local/offscene", camera=cam, flip_vertical=flip)
             t0 = time.perf_counter()
@@ -126,12 +139,12 @@ def main() -> None:
                 with np.load(conv._cache(name)) as c:
                     kps = c["keypoints"]
                     conv_mask = np.unpackbits(c["mask"])[: int(np.prod(c["mask_shape"]))].reshape(c["mask_shape"]).astype(bool)
-                made = {mk: make_mask(mk, ep.frames, truth.hit, truth.target) for mk in MASKS if mk != "true"}
+                made = {mk: make_mask(mk, ep.frames, truth.hit, truth.target, clicks.get(name)) for mk in MASKS if mk != "true"}
                 which = made["auto"][1]
                 masks = {**{mk: m for mk, (m, _) in made.items()}, "true": truth.tool_mask}
                 assert np.array_equal(conv_mask, masks[DEFAULT_MASK]), "the converter's mask is not its default's"
                 frames_total += len(ep.frames)
-                row = {"recording": f"{cam}/{name}", "frames": len(ep.frames), "auto_mask": which}
+                row = {"recording": f"{cam}/{name}", "frames": len(ep.frames), "auto_mask": which, "tool_click": name in clicks}
                 for mk, mask in masks.items():
                     iou = float((mask & truth.tool_mask).sum() / max((mask | truth.tool_mask).sum(), 1))
                     ious[mk].append(iou)
@@ -152,13 +165,15 @@ def main() -> None:
                       + "; moving mean px: " + ", ".join(f"{m} {row[f'grabcut/{m}']['moving']}" for m in methods), flush=True)
     n_masks = len(MASKS)
     result = {"recordings": str(a.recordings), "episodes": len(rows), "frames": frames_total,
+              "tool_clicks_added": [r["recording"] for r in rows if r["tool_click"]],
               "machine": platform.processor() or platform.machine(), "cpus": os.cpu_count(), "default_tracker": DEFAULT_TRACKER,
               "mask_iou_mean": {mk: float(np.mean(v)) for mk, v in ious.items()},
               "converter_tracking_ms_per_frame": 1000 * pipeline_s / frames_total,
               "results": {mk: {m: {k: stats(v) for k, v in acc[(mk, m)].items()} for m in methods} for mk in MASKS},
               "ms_per_frame": {m: 1000 * seconds[m] / (n_masks * frames_total) for m in methods},
               "per_episode": rows}
-    print(f"\n{len(rows)} episodes, {frames_total} frames; mask IoU against the true gripper: "
+    print(f"\n{len(rows)} episodes, {frames_total} frames; refused without one more click on the tool (given): "
+          f"{', '.join(result['tool_clicks_added']) or 'none'}; mask IoU against the true gripper: "
           + ", ".join(f"{mk} {v:.2f}" for mk, v in result["mask_iou_mean"].items()))
     kinds = ["moving", "hitting point", "tool keypoints", "target"]
     print(f"{'mask / tracker':24s}" + "".join(f"{k:>22s}" for k in kinds) + "   ms/frame")
