@@ -519,6 +519,9 @@ def _track_offline(tracker, frames: np.ndarray, points: np.ndarray, tool_mask: n
     return tracks, visible
 
 
+REF_FRAMES_BYTES = 64 << 20  # OnlineLocal's frames kept for re-acquisition: ~4,000 at 128 px, ~200 at 640 x 480
+
+
 class OnlineLocal:
     """LocalRigidTracker one frame at a time (as OnlineLK for LKTracker)."""
 
@@ -577,7 +580,9 @@ class OnlineLocal:
             lost = a[~self.alive[a]]
             if len(lost):  # last seen in the previous frame, there
                 self.ref_pos[lost], self.ref_t[lost] = before[~self.alive[a]], self.t
-                self.frames[self.t] = self.gray
+                if self.carrier[lost].any():  # only tool points are looked for again
+                    self.frames[self.t] = self.gray
+                    self._bound_frames()
         seen = self._fit()
         if len(self.anc) >= tr.reacquire_min and self._redetect(b):  # (anchors can only be dropped)
             seen = self._fit()
@@ -718,6 +723,15 @@ class OnlineLocal:
         self.motion[:] = M
         return True
 
+    def _bound_frames(self) -> None:
+        """Keeps the frames that lost points were last seen in within `REF_FRAMES_BYTES` (a long episode at
+        640 px would otherwise keep hundreds): the points last seen in the oldest ones are not looked for
+        again (the re-detection can still bring them back)."""
+        while len(self.frames) > 2 and sum(g.nbytes for g in self.frames.values()) > REF_FRAMES_BYTES:
+            oldest = min(t for t in self.frames if t != 0)
+            self.carrier[~self.alive & (self.ref_t == oldest)] = False
+            del self.frames[oldest]
+
     def _reacquire(self, b: np.ndarray, seen: np.ndarray) -> None:
         """Brings lost tool points back when the tool shows again (it left the image, was occluded, LK lost
         it), for the next frames' fits: a lost grid point that has carried a keypoint (it moved with the
@@ -761,7 +775,7 @@ class OnlineLocal:
                     continue
             j = dead[cand[back]]
             self.cur[j], self.alive[j] = found[cand[back]], True
-        still = set(self.ref_t[~self.alive].tolist())
+        still = set(self.ref_t[~self.alive & self.carrier].tolist())
         self.frames = {t: g for t, g in self.frames.items() if t in still or t == 0}
 
 

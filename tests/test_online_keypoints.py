@@ -144,3 +144,18 @@ def test_a_tool_that_leaves_the_image_is_found_again_when_it_returns(shift, k):
     near, _ = LocalRigidTracker(redetect=False).track(frames, points, mask)
     found_near = np.linalg.norm(near[-10:, 0] - hits[-10:], axis=-1).max() / k < 1.5
     assert found_near == (shift < 32)
+
+
+def test_the_frames_kept_for_re_acquisition_are_bounded(monkeypatch):
+    import forge_datasets.keypoints2d as k2d
+
+    frames, hits, target, mask = leaving_and_returning(16)
+    points = np.vstack([hits[0], target, tool_keypoints(mask, hits[0])]).astype(np.float32)
+    online = make_tracker("local").online(frames[0], points, mask)
+    kept = [len(online.frames) for _ in (online.step(f) for f in frames[1:])]
+    assert max(kept) > 3  # unbounded, more frames than the bound below
+    monkeypatch.setattr(k2d, "REF_FRAMES_BYTES", 3 * frames[0][..., 0].nbytes)
+    online = make_tracker("local").online(frames[0], points, mask)
+    for f in frames[1:]:
+        online.step(f)
+        assert len(online.frames) <= 3 and all(t in online.frames for t in online.ref_t[~online.alive & online.carrier])
