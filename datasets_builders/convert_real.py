@@ -39,14 +39,13 @@ from gym_toolhit.toolhit import STATE_NAMES
 
 from .dataset_format import (ACTION_FEATURE, BUILD_META, ENV_STATE_FEATURE, BuildError, check_resumable, future_keypoints,
                              keypoint_features, paper_card, replace_dir, write_json_atomic)
-from .keypoints2d import (DEFAULT_TRACKER, MASKS, TRACKERS, CoTracker, ModelLoadError, Sam2Masker, make_mask,
+from .keypoints2d import (DEFAULT_TRACKER, MASKS, MIN_MASK_PIXELS, TRACKERS, CoTracker, ModelLoadError, Sam2Masker, make_mask,
                           make_tracker, tool_keypoints)
 from .quiet import progress_bars_off, quiet
 from .real_io import (DEFAULT_STATE_KEYS, FLIPS, FORMATS, ConvertError, RawEpisode, clipped_count, open_input,
                       resolve_flip, state_and_actions)
 
 BUILD_FORMAT = 1
-MIN_MASK_PIXELS = 20
 
 
 # ---------------------------------------------------------------------------------------- annotations

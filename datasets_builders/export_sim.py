@@ -185,7 +185,9 @@ def write_video(path: Path, frames: np.ndarray, fps: int) -> None:
         stream = container.add_stream("libx264", rate=fps)
         stream.height, stream.width = frames.shape[1:3]
         stream.pix_fmt = "yuv420p"
-        stream.options = {"crf": "18"}  # what a lab's recorder typically writes: lossy, but not starved
+        # what a lab's recorder typically writes: lossy, but not starved; one thread: x264 with several writes
+        # different bytes from run to run here, and the benchmarks and tests must see the same video each time
+        stream.options = {"crf": "18", "threads": "1"}
         for f in frames:
             for packet in stream.encode(av.VideoFrame.from_ndarray(np.ascontiguousarray(f), format="rgb24")):
                 container.mux(packet)

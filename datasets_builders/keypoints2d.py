@@ -39,6 +39,9 @@ def _disk(shape, centre: np.ndarray, radius: float) -> np.ndarray:
 
 
 # ---------------------------------------------------------------------------------------- masks
+MIN_MASK_PIXELS = 20  # a mask under this is a speck: forge-convert-real refuses it, `auto` looks further
+
+
 def grabcut_mask(image: np.ndarray, hit_px: np.ndarray, target_px: np.ndarray, iters: int = 5,
                  extra_foreground: np.ndarray | None = None) -> np.ndarray:
     """Tool mask (H, W) bool by GrabCut from two clicks: the hitting point is on the tool (sure
@@ -431,16 +434,18 @@ def static_fraction(static: np.ndarray, mask: np.ndarray) -> float:
 def auto_mask(frames: np.ndarray, hit_px: np.ndarray, target_px: np.ndarray,
               extra_foreground: np.ndarray | None = None, max_static: float = 0.5) -> tuple[np.ndarray, str]:
     """`--mask auto` (the default): GrabCut from the clicks, unless more than `max_static` of that mask never
-    moves in the recording (`static_fraction`); then `motion_mask`, if it is less static. -> (mask, which).
+    moves in the recording (`static_fraction`) or it is a speck (under MIN_MASK_PIXELS: the hitting point's
+    finger tip alone); then `motion_mask`, if it is less static (or, for a speck, larger). -> (mask, which).
     The threshold was chosen on robosuite recordings and ToolHit renders; measured in
     benchmarks/tracking_offscene.py (which mask it picks, per episode) and tracking_accuracy.py."""
     gc = grabcut_mask(frames[0], hit_px, target_px, extra_foreground=extra_foreground)
     static = static_pixels(frames)
     static_gc = static_fraction(static, gc)
-    if static_gc <= max_static:
+    speck = gc.sum() < MIN_MASK_PIXELS
+    if static_gc <= max_static and not speck:
         return gc, "grabcut"
     mm = motion_mask(frames, hit_px, target_px, extra_foreground=extra_foreground)
-    if mm is None or static_fraction(static, mm) >= static_gc:
+    if mm is None or (mm.sum() <= gc.sum() if speck else static_fraction(static, mm) >= static_gc):
         return gc, "grabcut"
     return mm, "motion"
 
