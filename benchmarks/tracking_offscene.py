@@ -6,7 +6,8 @@
 Each robosuite recording (benchmarks/record_robosuite.py: robomimic HDF5, images upside down as robosuite
 stores them) is converted by `forge-convert-real`'s own tracking phase with its defaults
 (`--flip-vertical auto`, the GrabCut mask from the two annotated clicks, farthest point sampling, the
-default tracker), and every tracker option is run on the same frames, points and mask. Errors in pixels
+default tracker), and every tracker option (and `local` without its re-detection) is run on the same frames,
+points and mask. Errors in pixels
 against the true motion of each first-frame pixel, over the frames where that point is truly visible, per
 point type: the hitting point (on a finger tip), the 5 tool keypoints (those the converter put on the true
 gripper; a point on the arm or the table is counted apart), the target (on the cube, static until struck).
@@ -34,7 +35,8 @@ import numpy as np  # noqa: E402
 
 from forge_datasets.convert_real import DEFAULT_MASK, MIN_MASK_PIXELS, RealConverter  # noqa: E402
 from forge_datasets.export_sim import rigid_point_tracks  # noqa: E402
-from forge_datasets.keypoints2d import DEFAULT_TRACKER, TRACKERS, make_mask, make_tracker, tool_keypoints  # noqa: E402
+from forge_datasets.keypoints2d import (DEFAULT_TRACKER, TRACKERS, LocalRigidTracker, make_mask, make_tracker,  # noqa: E402
+                                        tool_keypoints)
 from forge_datasets.real_io import open_input, resolve_flip  # noqa: E402
 
 
@@ -94,6 +96,7 @@ def errors(tracks: np.ndarray, truth: Truth, points: np.ndarray) -> dict[str, np
     return out
 
 
+NO_REDETECT = "local, no re-detection"  # the ablation: LocalRigidTracker(reacquire=False, redetect=False)
 MASKS = ("auto", "grabcut", "motion", "true")  # the default, --mask grabcut, --mask motion, the true gripper mask (an oracle)
 
 
@@ -105,7 +108,7 @@ def main() -> None:
     if not sorted(a.recordings.glob("robosuite_*.hdf5")):
         raise SystemExit(f"--recordings {a.recordings}: no robosuite_<camera>.hdf5 there; record them first with "
                          f"benchmarks/record_robosuite.py --out {a.recordings} (in robosuite's own venv)")
-    methods = ["naive LK", *TRACKERS]
+    methods = ["naive LK", *TRACKERS, NO_REDETECT]
     acc = {(mk, m): {} for mk in MASKS for m in methods}
     seconds = {m: 0.0 for m in methods}
     rows, ious, frames_total, pipeline_s = [], {mk: [] for mk in MASKS}, 0, 0.0
@@ -152,7 +155,9 @@ def main() -> None:
                     points = np.vstack([truth.hit, truth.target, tool_keypoints(mask, truth.hit)]).astype(np.float32)
                     for m in methods:
                         t0 = time.perf_counter()
-                        tracks = naive_lk(ep.frames, points) if m == "naive LK" else make_tracker(m).track(ep.frames, points, mask)[0]
+                        tracks = (naive_lk(ep.frames, points) if m == "naive LK" else
+                                  LocalRigidTracker(reacquire=False, redetect=False).track(ep.frames, points, mask)[0] if m == NO_REDETECT
+                                  else make_tracker(m).track(ep.frames, points, mask)[0])
                         seconds[m] += time.perf_counter() - t0
                         if mk == DEFAULT_MASK and m == DEFAULT_TRACKER:
                             assert np.allclose(tracks, kps, atol=1e-3), "the converter's tracks differ from the default tracker's"
@@ -176,11 +181,11 @@ def main() -> None:
           f"{', '.join(result['tool_clicks_added']) or 'none'}; mask IoU against the true gripper: "
           + ", ".join(f"{mk} {v:.2f}" for mk, v in result["mask_iou_mean"].items()))
     kinds = ["moving", "hitting point", "tool keypoints", "target"]
-    print(f"{'mask / tracker':24s}" + "".join(f"{k:>22s}" for k in kinds) + "   ms/frame")
+    print(f"{'mask / tracker':34s}" + "".join(f"{k:>22s}" for k in kinds) + "   ms/frame")
     for mk in MASKS:
         for m in methods:
             r = result["results"][mk][m]
-            print(f"{mk + ' / ' + m:24s}" + "".join(f"{r[k]['mean_px']:9.2f} (p95 {r[k]['p95_px']:5.1f})" if r[k]["n"] else f"{'-':>22s}"
+            print(f"{mk + ' / ' + m:34s}" + "".join(f"{r[k]['mean_px']:9.2f} (p95 {r[k]['p95_px']:5.1f})" if r[k]["n"] else f"{'-':>22s}"
                                                   for k in kinds) + f"   {result['ms_per_frame'][m]:.1f}")
     a.out.parent.mkdir(parents=True, exist_ok=True)
     a.out.write_text(json.dumps(result, indent=1))
