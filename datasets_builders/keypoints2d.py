@@ -674,7 +674,8 @@ class OnlineLocal:
         where the current fit puts them, each with LK from frame 0 and checked back. When markedly more
         anchors confirm the template's place (at least `reacquire_min`, twice the current fit's, one
         similarity motion by RANSAC) and it is not the current one, the tool's grid points are moved there
-        (kept where LK from frame 0 confirms them, the carriers that do not, dropped) -> True. Whenever the
+        (where LK from frame 0 confirms them; the carriers it does not confirm are dropped if they contradict
+        the new place) -> True. Whenever the
         current fit is confirmed as well, nothing changes: a tool that has turned in depth since frame 0
         confirms neither, and frame-to-frame tracking goes on."""
         tr, px = self.tr, self.px
@@ -722,8 +723,11 @@ class OnlineLocal:
         g, okg = self._from_frame0(b, self.s0[cand], self.s0[cand] @ M[:, :2].T + M[:, 2])
         if okg.sum() < tr.reacquire_min:
             return False
+        # the carriers that contradict the new place are dropped; those that agree with it stay (a tool turned
+        # in depth since frame 0 confirms few of them from frame 0, but they still carry it frame to frame)
+        off = np.linalg.norm(self.cur[cand] - (self.s0[cand] @ M[:, :2].T + M[:, 2]), axis=1) > 2 * tr.verify_px * px
+        drop = cand[~okg & self.carrier[cand] & (off | ~self.alive[cand])]
         self.cur[cand[okg]], self.alive[cand[okg]], self.carrier[cand[okg]] = g[okg], True, True
-        drop = cand[~okg & self.carrier[cand]]
         self.alive[drop], self.carrier[drop] = False, False
         self.motion[:] = M
         return True
