@@ -486,8 +486,9 @@ class LocalRigidTracker:
     is searched over the whole frame, and the tool's grid points move there if markedly more anchors
     confirm that place (LK from frame 0, checked back) than the current one (a tool that came back far
     from where it left, or points that slid off the tool onto the background along its silhouette).
-    The first settings were chosen on robosuite recordings and ToolHit renders, the re-detection on four
-    recording sets (seeds 0 and 100 and two unseeded); reported on another (seed 200), recorded before.
+    The first settings were chosen on robosuite recordings and ToolHit renders, the re-detection's on
+    five recording sets (seeds 0, 100, 200 and two unseeded); reported on another (seed 300), recorded
+    after every setting was fixed (docs/real_data.md).
     The target: `TargetMatcher`, as `LKTracker`."""
 
     def __init__(self, radius_frac: float = 0.24, step_frac: float = 3 / 128, k: int = 30, window_frac: float = 0.07,
