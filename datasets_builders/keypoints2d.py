@@ -119,13 +119,20 @@ def tool_keypoints(mask: np.ndarray, hit_px: np.ndarray, n: int = N_TOOL_KEYPOIN
 
 
 # ---------------------------------------------------------------------------------------- tracking
-def _lk_forward_backward(a: np.ndarray, b: np.ndarray, p0: np.ndarray, fb_max: float, lk: dict):
+def _lk_forward_backward(a: np.ndarray, b: np.ndarray, p0: np.ndarray, fb_max: float, lk: dict,
+                         guess: np.ndarray | None = None):
     """Pyramidal LK from grey image a to b and back: p0 (N, 2) in OpenCV's pixel coordinates (centres at
     integers) -> (positions in b (N, 2), ok (N,): both passes found the point and the round trip missed
-    by <= fb_max px)."""
-    p0 = p0.reshape(-1, 1, 2)
-    p1, st1, _ = cv2.calcOpticalFlowPyrLK(a, b, p0, None, **lk)
-    p0r, st2, _ = cv2.calcOpticalFlowPyrLK(b, a, p1, None, **lk)
+    by <= fb_max px). `guess` (N, 2): where to start in b (LK's initial flow; the way back then starts at
+    p0), for a point looked for far from where it was in a."""
+    p0 = p0.reshape(-1, 1, 2).astype(np.float32)
+    if guess is None:
+        p1, st1, _ = cv2.calcOpticalFlowPyrLK(a, b, p0, None, **lk)
+        p0r, st2, _ = cv2.calcOpticalFlowPyrLK(b, a, p1, None, **lk)
+    else:
+        start, flags = guess.reshape(-1, 1, 2).astype(np.float32).copy(), cv2.OPTFLOW_USE_INITIAL_FLOW
+        p1, st1, _ = cv2.calcOpticalFlowPyrLK(a, b, p0, start, flags=flags, **lk)
+        p0r, st2, _ = cv2.calcOpticalFlowPyrLK(b, a, p1, p0.copy(), flags=flags, **lk)
     fb = np.linalg.norm((p0r - p0).reshape(-1, 2), axis=1)
     return p1.reshape(-1, 2), (st1.ravel() == 1) & (st2.ravel() == 1) & (fb <= fb_max)
 
@@ -634,17 +641,10 @@ class OnlineLocal:
         and it stayed within `verify_px` of the guess)"""
         if not len(src):
             return np.zeros((0, 2), np.float32), np.zeros(0, bool)
-        p0 = src.reshape(-1, 1, 2).astype(np.float32)
         # one pyramid level: the guess is a few pixels off at most, and coarse levels would match the whole
         # scene (its background is not frame 0's any more) and pull the points away from it
-        lk = {**self.lk, "maxLevel": 1}
-        p1, st1, _ = cv2.calcOpticalFlowPyrLK(self.gray0, b, p0, guess.reshape(-1, 1, 2).astype(np.float32).copy(),
-                                              flags=cv2.OPTFLOW_USE_INITIAL_FLOW, **lk)
-        p0r, st2, _ = cv2.calcOpticalFlowPyrLK(b, self.gray0, p1, p0.copy(), flags=cv2.OPTFLOW_USE_INITIAL_FLOW, **lk)
-        p1 = p1.reshape(-1, 2)
-        ok = ((st1.ravel() == 1) & (st2.ravel() == 1) & (np.linalg.norm(p0r.reshape(-1, 2) - src, axis=1) <= self.fb_max)
-              & (np.linalg.norm(p1 - guess, axis=1) <= self.tr.verify_px * self.px))
-        return p1, ok
+        p1, ok = _lk_forward_backward(self.gray0, b, src, self.fb_max, {**self.lk, "maxLevel": 1}, guess)
+        return p1, ok & (np.linalg.norm(p1 - guess, axis=1) <= self.tr.verify_px * self.px)
 
     def _keep_anchors(self, keep: np.ndarray) -> None:
         """keeps the anchors `keep` (bool) and cuts the template around them from frame 0"""
@@ -761,13 +761,7 @@ class OnlineLocal:
         found, ok = np.zeros((len(dead), 2), np.float32), np.zeros(len(dead), bool)
         for t in np.unique(self.ref_t[dead]):
             sel = np.nonzero(self.ref_t[dead] == t)[0]
-            ref, p0 = self.frames[t], self.ref_pos[dead[sel]].reshape(-1, 1, 2).astype(np.float32)
-            p1, st1, _ = cv2.calcOpticalFlowPyrLK(ref, b, p0, pred[sel].reshape(-1, 1, 2).copy(),
-                                                  flags=cv2.OPTFLOW_USE_INITIAL_FLOW, **self.lk)
-            p0r, st2, _ = cv2.calcOpticalFlowPyrLK(b, ref, p1, p0.copy(), flags=cv2.OPTFLOW_USE_INITIAL_FLOW, **self.lk)
-            found[sel] = p1 = p1.reshape(-1, 2)
-            fb = np.linalg.norm(p0r.reshape(-1, 2) - p0.reshape(-1, 2), axis=1)
-            ok[sel] = (st1.ravel() == 1) & (st2.ravel() == 1) & (fb <= self.fb_max)
+            found[sel], ok[sel] = _lk_forward_backward(self.frames[t], b, self.ref_pos[dead[sel]], self.fb_max, self.lk, pred[sel])
         tol = tr.reacquire_tol_px * px
         for i in np.unique(self.owner[dead[ok]]):
             cand = np.nonzero(ok & (self.owner[dead] == i))[0]
