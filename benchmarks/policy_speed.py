@@ -48,17 +48,20 @@ def configs(features, stage1_dir: Path) -> dict:
                                      noise_scheduler_type="DDIM", num_inference_steps=10, crop_shape=(112, 112), **common),
         "act": ACTConfig(input_features=base_inputs, pretrained_backbone_weights=None, chunk_size=8, n_action_steps=8, **common),
     }
+    # System 2's motion scale sets no cost: a fixed one (lerobot-train computes it from the dataset)
+    scale = dict(keypoint_motion_scale=0.1)
     for preset in ("cpu", "paper"):
-        s1 = ForgeConfig(stage="keypoints", input_features=inputs, **common, **policy_kwargs(preset))
+        s1 = ForgeConfig(stage="keypoints", input_features=inputs, **common, **scale, **policy_kwargs(preset))
         get_policy_class("forge")(s1).save_pretrained(stage1_dir / preset)
-        # plan_cache_reuse=0: System 2 sampled for every batch, the compute-only worst case (the two
-        # batches below repeat, so a cache would hit every time)
+        # no cache at all: System 2's image condition computed and its plan sampled for every batch, the
+        # compute-only worst case (the two batches below repeat, so a cache would hit every time)
         out[f"forge_{preset}"] = ForgeConfig(stage="actions", keypoint_model_path=str(stage1_dir / preset),
-                                             plan_cache_reuse=0, input_features=inputs, **common,
-                                             **policy_kwargs(preset))
+                                             plan_cache_reuse=0, cache_system2_condition=False,
+                                             input_features=inputs, **common, **policy_kwargs(preset))
     # forge_cpu loading a one-step window of every observation key (how LeRobot loads any history)
     out["forge_cpu_window1"] = out["forge_cpu"]
-    out["forge_cpu_stage1"] = ForgeConfig(stage="keypoints", input_features=inputs, **common, **policy_kwargs("cpu"))
+    out["forge_cpu_stage1"] = ForgeConfig(stage="keypoints", input_features=inputs, **common, **scale,
+                                          **policy_kwargs("cpu"))
     out["forge_cpu_fm"] = ForgeConfig(stage="actions", variant="fm", input_features=inputs, **common,
                                       **policy_kwargs("cpu"))
     return out

@@ -21,6 +21,10 @@ KEYPOINTS_FUTURE_IS_PAD = "keypoints_future_is_pad"
 STAGES = ("keypoints", "actions")
 VARIANTS = ("forge", "fm", "gt_keypoints", "atm", "fm_affordance")
 TOOL_POINTS_FIRST = 2  # keypoints[2:] are the tool points (mask + farthest-point sampling); 0, 1 hitting, target
+KEYPOINT_COORDS = ("displacement", "absolute")
+CONFIG_VERSION = 2  # config.json's config_version; 1 (no such key): before displacement coordinates
+# what a version-1 config.json meant by the fields version 2 added (from_pretrained restores these)
+LEGACY_V1 = {"keypoint_coords": "absolute", "condition_initial_points": False}
 
 
 @PreTrainedConfig.register_subclass("forge")
@@ -42,9 +46,23 @@ class ForgeConfig(PreTrainedConfig):
     stage: str = "keypoints"  # "keypoints": train System 2; "actions": train System 1 with System 2 frozen
     variant: str = "forge"  # "forge" | "fm" | "gt_keypoints" | "atm" | "fm_affordance"
     keypoint_model_path: str | None = None  # stage-1 pretrained_model folder (stage=actions, variant forge or atm)
+    # System 2's coordinates (docs/policy.md, "Displacement coordinates"): "displacement" flows the motion
+    # (X_{t+1:t+H} - x_t) / keypoint_motion_scale, "absolute" the keypoints themselves scaled to [-1, 1]
+    # (checkpoints saved before config_version 2). A stage-2 run takes its System 2's choice.
+    keypoint_coords: str = "displacement"
+    # sigma of the displacement coordinates, normalised units (pixels / (image side / 2)): the RMS of the
+    # training data's X_{t+h} - x_t, computed from the dataset at a fresh training and saved in config.json
+    keypoint_motion_scale: float | None = None
     # System 1's keypoint condition starts at the current step, [x_t, X^_{t+1:t+H}] (Eq. 5's X_{t:t+H}),
-    # instead of the plan X^_{t+1:t+H} alone (variants forge, atm, gt_keypoints)
-    condition_current_keypoints: bool = False
+    # instead of the plan X^_{t+1:t+H} alone (variants forge, atm, gt_keypoints); with displacement
+    # coordinates the plan enters as its motion from x_t, (X^ - x_t) / keypoint_motion_scale
+    condition_current_keypoints: bool = True
+    # forge and gt_keypoints: System 1 is also told the initial hitting and target points
+    # (observation.environment_state), as every baseline is (Sec. 4.1); atm always is
+    condition_initial_points: bool = True
+    # what a checkpoint's config.json was written by: 2 added keypoint_coords and condition_initial_points;
+    # a config.json without it (version 1) is read with the old defaults (absolute, plan only, no initial points)
+    config_version: int = CONFIG_VERSION
     # fm_affordance: a folder with index.json ({task string: PNG file}) and one affordance image per tool
     # (`python -m forge_datasets.affordance --out DIR` renders ToolHit's 7); read once at training, the
     # images are then saved in the checkpoint, so a trained policy needs nothing but its own folder
@@ -53,6 +71,10 @@ class ForgeConfig(PreTrainedConfig):
     affordance_size: int = 64  # affordance images are resized to this square size, pixels
 
     n_obs_steps: int = 8  # history horizon (control steps) of state and keypoints; the image is the current one
+    # training with n_obs_steps > 1: the policy reads the state and keypoint history from the training
+    # dataset's own table by each sample's index (lerobot_forge/history.py) and asks LeRobot for no
+    # observation window, which would decode n_obs_steps video frames per sample for a current-only image
+    history_from_index: bool = True
     horizon: int = 8  # H: predicted keypoint trajectory length (steps)
     num_keypoints: int = 7  # K: hitting point, target point, 5 tool keypoints
     chunk_size: int = 8  # action chunk length (steps)
@@ -68,10 +90,13 @@ class ForgeConfig(PreTrainedConfig):
 
     num_inference_steps: int = 10  # integration steps from noise (tau = 0) to data (tau = 1)
     integrator: str = "euler"  # "euler" | "midpoint"
-    # stage 2: a System 2 plan sampled for a frame serves that frame this many more times before it is
-    # resampled (0: a fresh sample every time). Plans are cached by the frame's dataset index; the 1-5 px
-    # perturbation is drawn afresh each time. Brings stage 2 near the `fm` variant's update time (docs/policy.md)
-    plan_cache_reuse: int = 3
+    # stage 2: System 2 is frozen and in eval mode, so its condition (image and keypoint encoders) of a
+    # frame never changes: it is computed once per frame (cached by the frame's dataset index, checked
+    # against the image) and a fresh plan is sampled from it at every visit, the paper's semantics
+    cache_system2_condition: bool = True
+    # stage 2, the old shortcut: a sampled plan serves its frame this many more times before it is
+    # resampled (0, the default: a fresh sample at every visit). Kept for checkpoints that set it
+    plan_cache_reuse: int = 0
     perturb_prob: float = 0.5  # probability that a predicted keypoint is shifted in stage-2 training (Sec. 3.3)
     perturb_min_px: float = 1.0  # shift magnitude range, pixels
     perturb_max_px: float = 5.0
@@ -109,6 +134,10 @@ class ForgeConfig(PreTrainedConfig):
         if self.variant == "fm_affordance" and not self.affordance_dir and not self.affordance_tasks:
             raise ValueError("policy.variant=fm_affordance needs the affordance images: set --policy.affordance_dir "
                              "(render ToolHit's with: python -m forge_datasets.affordance --out DIR)")
+        if self.keypoint_coords not in KEYPOINT_COORDS:
+            raise ValueError(f"policy.keypoint_coords={self.keypoint_coords!r}: choose one of {KEYPOINT_COORDS}")
+        if self.keypoint_motion_scale is not None and not self.keypoint_motion_scale > 0:
+            raise ValueError(f"policy.keypoint_motion_scale must be > 0 (normalised units), got {self.keypoint_motion_scale}")
         if self.plan_cache_reuse < 0:
             raise ValueError(f"policy.plan_cache_reuse must be >= 0 (0: no cache), got {self.plan_cache_reuse}")
         if self.affordance_size < 8:
@@ -152,7 +181,7 @@ class ForgeConfig(PreTrainedConfig):
             raise ValueError(
                 f"{OBS_KEYPOINTS} has shape {tuple(kp.shape)} but --policy.num_keypoints={k}: set --policy.num_keypoints={n}"
             )
-        if self.uses_env_state:
+        if self.uses_env_state and self.stage == "actions":
             env = self.input_features.get(OBS_ENV_STATE)
             if env is None or tuple(env.shape) != (4,):
                 raise ValueError(
@@ -180,8 +209,16 @@ class ForgeConfig(PreTrainedConfig):
 
     @property
     def uses_env_state(self) -> bool:
-        """The variants told the initial hitting and target points (observation.environment_state)."""
-        return self.variant in ("fm", "fm_affordance", "atm")
+        """Whether System 1 is told the initial hitting and target points (observation.environment_state):
+        the baselines always, forge and gt_keypoints with condition_initial_points."""
+        if self.variant in ("forge", "gt_keypoints"):
+            return self.condition_initial_points
+        return True
+
+    @property
+    def displacement(self) -> bool:
+        """System 2 (and System 1's view of the plan next to x_t) in displacement coordinates."""
+        return self.keypoint_coords == "displacement"
 
     @property
     def track_indices(self) -> list[int]:
@@ -214,7 +251,9 @@ class ForgeConfig(PreTrainedConfig):
         # None with no history: LeRobot then reads each observation from the sample's own row. A window,
         # even [0], is one query per observation key, and each query formats every column of its rows
         # (datasets' Column under LeRobot's custom transform): 3-4x slower loading (docs/policy.md)
-        return list(range(1 - self.n_obs_steps, 1)) if self.n_obs_steps > 1 else None
+        if self.n_obs_steps == 1 or self.history_from_index:
+            return None
+        return list(range(1 - self.n_obs_steps, 1))
 
     @property
     def action_delta_indices(self) -> list[int] | None:

@@ -13,13 +13,15 @@ from collections import deque
 from pathlib import Path
 
 import torch
+from lerobot.configs.types import NormalizationMode
 from lerobot.policies.pretrained import PreTrainedPolicy
 from lerobot.utils.constants import ACTION, OBS_STATE
 from torch import Tensor, nn
 
-from .configuration_forge import (KEYPOINTS_FUTURE_IS_PAD, OBS_ENV_STATE, OBS_KEYPOINTS, OBS_KEYPOINTS_FUTURE,
-                                  ForgeConfig)
+from .configuration_forge import (LEGACY_V1, KEYPOINTS_FUTURE_IS_PAD, OBS_ENV_STATE, OBS_KEYPOINTS,
+                                  OBS_KEYPOINTS_FUTURE, ForgeConfig)
 from .flow_matching import VelocityMLP, flow_matching_loss, integrate
+from .history import HistoryTable
 
 
 class ImageEncoder(nn.Module):
@@ -57,7 +59,12 @@ def mlp(i: int, o: int, hidden: int) -> nn.Sequential:
 class KeypointFlow(nn.Module):
     """System 2, the keypoint motion predictor pi_sys2(X_{t:t+H} | o_t, x_t) (Eq. 2).
 
-    Conditioned on the current image and the keypoint history (E_kp on the flattened points)."""
+    Conditioned on the current image and the keypoint history (E_kp on the flattened points). Keypoints
+    in and out are normalised to [-1, 1] by the image size; what the flow itself generates is, with
+    `keypoint_coords="displacement"` (the default), the motion from the current keypoints in units of
+    the data's motion scale, (X_{t+1:t+H} - x_t) / sigma, and with "absolute" (version-1 checkpoints) the
+    normalised keypoints themselves. The same Eq. 2 in shifted, scaled coordinates: absolute keypoints
+    spread ~5x more than an 8-step motion, so the flow would first have to learn to copy x_t to a pixel."""
 
     def __init__(self, cfg: ForgeConfig):
         super().__init__()
@@ -72,19 +79,79 @@ class KeypointFlow(nn.Module):
         """image (B, 3, H, W); kp_hist (B, n_obs, K, 2) normalised -> (B, cond_dim)."""
         return torch.cat([self.image(image), self.kp_encoder(kp_hist.flatten(1))], dim=-1)
 
+    def _scale(self) -> float:
+        if self.cfg.keypoint_motion_scale is None:
+            raise ValueError("policy.keypoint_motion_scale is unset: it is computed from the training dataset at a "
+                             "fresh training (lerobot-train); outside lerobot-train set it, e.g. with "
+                             "motion_scale_from_dataset(root)")
+        return float(self.cfg.keypoint_motion_scale)
+
+    def to_flow(self, future: Tensor, current: Tensor) -> Tensor:
+        """Normalised future keypoints (B, H, K, 2) -> the coordinates the flow generates."""
+        if self.cfg.displacement:
+            return (future - current[:, None]) / self._scale()
+        return future
+
+    def from_flow(self, x: Tensor, current: Tensor) -> Tensor:
+        """The flow's sample -> normalised future keypoints (B, H, K, 2); current (B, K, 2) normalised."""
+        if self.cfg.displacement:
+            return current[:, None] + self._scale() * x
+        return x
+
     def loss(self, image: Tensor, kp_hist: Tensor, future: Tensor, mask: Tensor | None, reduction: str = "mean") -> Tensor:
         cond = self.condition(image, kp_hist)
-        return flow_matching_loss(lambda x, t: self.velocity(x, t, cond), future, mask, reduction=reduction)
+        target = self.to_flow(future, kp_hist[:, -1])
+        return flow_matching_loss(lambda x, t: self.velocity(x, t, cond), target, mask, reduction=reduction)
 
     @property
     def sample_shape(self) -> tuple[int, int, int]:
         return self.cfg.horizon, len(self.cfg.track_indices), 2
 
+    def sample_from(self, cond: Tensor, current: Tensor, generator: torch.Generator | None = None) -> Tensor:
+        """A plan (B, H, K, 2), normalised, from a computed condition (B, cond_dim) and x_t (B, K, 2)."""
+        shape = (cond.shape[0], *self.sample_shape)
+        x = integrate(lambda x, t: self.velocity(x, t, cond), shape, self.cfg.num_inference_steps,
+                      self.cfg.integrator, cond.device, generator)
+        return self.from_flow(x, current)
+
     def sample(self, image: Tensor, kp_hist: Tensor, generator: torch.Generator | None = None) -> Tensor:
-        cond = self.condition(image, kp_hist)
-        shape = (image.shape[0], *self.sample_shape)
-        return integrate(lambda x, t: self.velocity(x, t, cond), shape, self.cfg.num_inference_steps,
-                         self.cfg.integrator, image.device, generator)
+        """A plan (B, H, K, 2), normalised: one sample of Eq. 2 for the current image and history."""
+        return self.sample_from(self.condition(image, kp_hist), kp_hist[:, -1], generator)
+
+
+def motion_scale_from_dataset(root: str | Path, indices: list[int] | None = None, image_size: tuple[int, int] | None = None,
+                              num_keypoints: int = 7) -> float:
+    """sigma of the displacement coordinates: the RMS of X_{t+h} - x_t over a dataset's frames (the
+    unpadded future steps of `indices`' points), in normalised units (pixels / (image side / 2)). Read
+    from the dataset's parquet files (no video is decoded)."""
+    import numpy as np
+    import pyarrow.parquet as pq
+
+    root = Path(root)
+    files = sorted((root / "data").glob("**/*.parquet"))
+    if not files:
+        raise FileNotFoundError(f"{root} has no data/**/*.parquet: is it a LeRobotDataset root?")
+    if image_size is None:
+        info = json.loads((root / "meta" / "info.json").read_text())
+        shape = next(f["shape"] for k, f in info["features"].items() if k.startswith("observation.images."))
+        image_size = (int(shape[0]), int(shape[1]))  # (height, width, channels) in info.json
+    half = np.array([image_size[1] / 2.0, image_size[0] / 2.0])
+    sq, count = 0.0, 0
+    for f in files:
+        cols = ["observation.keypoints", "observation.keypoints_future", "keypoints_future_is_pad"]
+        table = pq.read_table(f, columns=cols)
+        kp = np.stack(table.column(cols[0]).to_numpy(zero_copy_only=False)).reshape(-1, 1, num_keypoints, 2)
+        fut = np.stack(table.column(cols[1]).to_numpy(zero_copy_only=False)).reshape(len(kp), -1, num_keypoints, 2)
+        pad = np.stack(table.column(cols[2]).to_numpy(zero_copy_only=False)).astype(bool)
+        d = (fut - kp) / half
+        if indices is not None:
+            d = d[:, :, indices]
+        d = d[~pad]
+        sq += float((d ** 2).sum())
+        count += d.size
+    if count == 0:
+        raise ValueError(f"{root} has no unpadded future keypoints to compute the motion scale from")
+    return max(float(np.sqrt(sq / count)), 1e-4)
 
 
 def plan_dim(cfg: ForgeConfig) -> int:
@@ -98,11 +165,12 @@ def plan_dim(cfg: ForgeConfig) -> int:
 class ActionFlow(nn.Module):
     """System 1, the grounded execution policy pi_sys1(A_{t:t+H} | o_t, q_t, X~_{t:t+H}) (Eq. 5).
 
-    The keypoint condition (`plan`, flat) by variant: forge and gt_keypoints the (B, H, K, 2) plan, with
-    the current keypoints x_t in front when `condition_current_keypoints`; atm the tool points' tracks
-    likewise, plus the initial hitting and target points (`observation.environment_state`); fm and
-    fm_affordance those initial points only: every baseline gets the same inputs as FORGE, image, state
-    and the initial hitting and target points (Sec. 4.1). fm_affordance adds E_aff(I_aff), a
+    The keypoint condition (`plan`, flat) by variant: forge and gt_keypoints [x_t, plan] (the current
+    keypoints, then the (B, H, K, 2) plan as its motion from x_t in displacement coordinates) and the
+    initial hitting and target points (`observation.environment_state`), or with
+    condition_current_keypoints / condition_initial_points off the plan alone; atm the tool points'
+    tracks likewise, always with the initial points; fm and fm_affordance those initial points only:
+    every method gets the image, state and the initial hitting and target points (Sec. 4.1). fm_affordance adds E_aff(I_aff), a
     time-invariant image feature (Appx. A)."""
 
     def __init__(self, cfg: ForgeConfig):
@@ -157,6 +225,67 @@ def read_affordance_dir(path: Path, size: int) -> tuple[Tensor, list[str]]:
     return torch.stack(images), list(index)
 
 
+def saved_config_json(path, hub: dict | None = None) -> dict:
+    """The raw config.json of a saved policy (a folder, or a Hub repo through the cache)."""
+    local = Path(path) / "config.json"
+    if local.exists():
+        return json.loads(local.read_text())
+    from huggingface_hub import hf_hub_download
+
+    hub = {k: v for k, v in (hub or {}).items() if k != "resume_download"}
+    return json.loads(Path(hf_hub_download(repo_id=str(path), filename="config.json", **hub)).read_text())
+
+
+def upgrade_legacy_config(config: ForgeConfig, raw: dict) -> None:
+    """A version-1 config.json (no config_version) lacks the fields version 2 added, which draccus then
+    fills with version 2's defaults; restore what version 1 meant by them."""
+    if "config_version" in raw:
+        return
+    for name, value in LEGACY_V1.items():
+        setattr(config, name, value)
+    config.keypoint_motion_scale = None
+    config.config_version = 1
+
+
+class System2ConditionCache:
+    """Stage 2: the frozen System 2's condition (image and keypoint encoders, eval mode) of each frame,
+    by dataset index, computed the first time the frame is seen. Each row remembers a checksum of its
+    image; a frame whose image differs on a later visit (image augmentation) is recomputed, so the
+    cache never changes what System 2 is conditioned on."""
+
+    def __init__(self):
+        self.cond: Tensor | None = None  # (N, cond_dim)
+        self.check: Tensor | None = None  # (N,) image checksum; NaN = not computed
+
+    @staticmethod
+    def _checksum(image: Tensor) -> Tensor:
+        w = torch.linspace(1.0, 2.0, image[0].numel(), device=image.device, dtype=torch.float64)
+        return (image.flatten(1).double() * w).sum(1)
+
+    @torch.no_grad()
+    def get(self, index: Tensor, image: Tensor, kp_hist: Tensor, condition) -> Tensor:
+        index = index.reshape(-1).long().to(image.device)
+        n = int(index.max()) + 1
+        check = self._checksum(image)
+        if self.cond is None or len(self.cond) < n:
+            grow = max(n, 2 * len(self.cond) if self.cond is not None else n)
+            new_check = torch.full((grow,), float("nan"), dtype=torch.float64, device=image.device)
+            new_cond = None
+            if self.cond is not None:
+                new_check[: len(self.check)] = self.check
+                new_cond = torch.zeros(grow, self.cond.shape[1], device=image.device)
+                new_cond[: len(self.cond)] = self.cond
+            self.cond, self.check = new_cond, new_check
+        stale = ~torch.isclose(self.check[index], check, rtol=1e-9, atol=1e-6)  # NaN: never computed
+        if stale.any():
+            fresh = condition(image[stale], kp_hist[stale])
+            if self.cond is None:
+                self.cond = torch.zeros(len(self.check), fresh.shape[1], device=image.device)
+            self.cond[index[stale]] = fresh
+            self.check[index[stale]] = check[stale]
+        return self.cond[index]
+
+
 class ForgePolicy(PreTrainedPolicy):
     """FORGE (Functional Reasoning and Grounded Execution) as a LeRobot policy."""
 
@@ -165,11 +294,18 @@ class ForgePolicy(PreTrainedPolicy):
     _from_checkpoint = False  # True while from_pretrained builds the policy (its weights follow)
 
     @classmethod
-    def from_pretrained(cls, *args, **kwargs):
-        """LeRobot's from_pretrained; the policy is built from its own folder alone (System 2 included)."""
+    def from_pretrained(cls, pretrained_name_or_path, *, config: ForgeConfig | None = None, **kwargs):
+        """LeRobot's from_pretrained; the policy is built from its own folder alone (System 2 included).
+        A config.json written before config_version 2 is read with that version's meaning of the fields
+        version 2 added (absolute coordinates, no initial points), so an old checkpoint acts as before."""
+        hub = {k: kwargs[k] for k in ("force_download", "resume_download", "proxies", "token", "cache_dir",
+                                      "local_files_only", "revision") if k in kwargs}
+        if config is None:
+            config = ForgeConfig.from_pretrained(pretrained_name_or_path, **hub)
+        upgrade_legacy_config(config, saved_config_json(pretrained_name_or_path, hub))
         ForgePolicy._from_checkpoint = True
         try:
-            return super().from_pretrained(*args, **kwargs)
+            return super().from_pretrained(pretrained_name_or_path, config=config, **kwargs)
         finally:
             ForgePolicy._from_checkpoint = False
 
@@ -179,22 +315,47 @@ class ForgePolicy(PreTrainedPolicy):
         self.config = config
         h, w = config.image_size
         self.register_buffer("px_scale", torch.tensor([w / 2.0, h / 2.0]), persistent=False)
+        fresh = config.pretrained_path is None and not ForgePolicy._from_checkpoint
         self.keypoint_flow = KeypointFlow(config) if config.has_system2 else None
         self.action_flow = ActionFlow(config) if config.stage == "actions" else None
+        own_scale = config.stage == "keypoints" or config.variant == "gt_keypoints"  # else System 2's
+        if fresh and own_scale and config.displacement and config.keypoint_motion_scale is None:
+            meta = kwargs.get("dataset_meta")
+            if meta is None or getattr(meta, "root", None) is None:
+                raise ValueError("policy.keypoint_coords=displacement needs policy.keypoint_motion_scale: lerobot-train "
+                                 "computes it from the dataset; without one, pass it (motion_scale_from_dataset(root)) "
+                                 "or set --policy.keypoint_coords=absolute")
+            config.keypoint_motion_scale = motion_scale_from_dataset(meta.root, config.track_indices, config.image_size,
+                                                                     config.num_keypoints)
         if config.variant == "fm_affordance" and config.stage == "actions":
             self._init_affordance()
         if config.stage == "actions" and self.keypoint_flow is not None:
             # fresh stage-2 training only: a saved policy (from_pretrained, lerobot-eval, --resume) carries
             # System 2 in its own model.safetensors and never reads keypoint_model_path
-            if config.pretrained_path is None and not ForgePolicy._from_checkpoint:
+            if fresh:
                 self._load_keypoint_model(Path(config.keypoint_model_path))
             self.keypoint_flow.requires_grad_(False)
             self.keypoint_flow.eval()
         self._dataset_meta = kwargs.get("dataset_meta")  # lerobot-train's dataset: named in the model card
+        self._history_table = self._make_history_table(kwargs.get("dataset_meta"))
         self.last_keypoint_plan: Tensor | None = None  # (B, H, K, 2) pixels, from the last System 2 call
-        self._plan_cache: Tensor | None = None  # (N, H, K, 2) pixels by dataset index (stage-2 training only)
+        self._plan_cache: Tensor | None = None  # (N, H, K, 2) pixels by dataset index (plan_cache_reuse > 0)
         self._plan_uses: Tensor | None = None  # (N,) reuses left per cached plan
+        self._cond_cache = System2ConditionCache()  # stage-2 training: System 2's condition of each frame
         self.reset()
+
+    def _make_history_table(self, meta) -> HistoryTable | None:
+        """The training dataset's state and keypoint columns, for history windows by index (history.py)."""
+        c = self.config
+        if c.n_obs_steps == 1 or not c.history_from_index or meta is None or getattr(meta, "root", None) is None:
+            return None
+        keys = [k for k in (OBS_KEYPOINTS, OBS_STATE) if k in c.input_features]
+        state_mode = c.normalization_mapping.get("STATE")
+        if OBS_STATE in keys and state_mode not in (NormalizationMode.MEAN_STD, NormalizationMode.IDENTITY):
+            raise ValueError(f"--policy.history_from_index=true normalises the state history as MEAN_STD or IDENTITY, "
+                             f"the policy has STATE={state_mode}: set --policy.history_from_index=false")
+        normalize = (OBS_STATE,) if OBS_STATE in keys and state_mode == NormalizationMode.MEAN_STD else ()
+        return HistoryTable(meta.root, keys, c.n_obs_steps, getattr(meta, "stats", None), normalize)
 
     # ------------------------------------------------------------------ stage-1 weights
     def _load_keypoint_model(self, path: Path) -> None:
@@ -207,6 +368,7 @@ class ForgePolicy(PreTrainedPolicy):
                 "run's checkpoints/last/pretrained_model"
             )
         stage1 = json.loads(cfg_file.read_text())
+        stage1 = {**LEGACY_V1, "keypoint_motion_scale": None, **stage1} if "config_version" not in stage1 else stage1
         if stage1.get("variant", "forge") != self.config.variant:
             raise ValueError(f"--policy.keypoint_model_path={path} is a stage-1 --policy.variant={stage1.get('variant')} "
                              f"model, this run is --policy.variant={self.config.variant}: train its own stage 1")
@@ -215,6 +377,12 @@ class ForgePolicy(PreTrainedPolicy):
             if stage1.get(name) != getattr(self.config, name):
                 raise ValueError(f"the stage-1 model has {name}={stage1.get(name)} but this run has "
                                  f"{getattr(self.config, name)}: set --policy.{name}={stage1.get(name)}")
+        # System 2 is used in its own coordinates: stage 2 takes them (and their scale) from its checkpoint
+        self.config.keypoint_coords = stage1["keypoint_coords"]
+        self.config.keypoint_motion_scale = stage1.get("keypoint_motion_scale")
+        if self.config.displacement and self.config.keypoint_motion_scale is None:
+            raise ValueError(f"{cfg_file} says keypoint_coords=displacement but has no keypoint_motion_scale: retrain "
+                             "stage 1 with this lerobot_policy_forge")
         state = load_file(str(weights))
         sub = {k.removeprefix("keypoint_flow."): v for k, v in state.items() if k.startswith("keypoint_flow.")}
         if not sub:
@@ -310,6 +478,9 @@ class ForgePolicy(PreTrainedPolicy):
             stage_name="stage 1: System 2, keypoint trajectories" if stage == "keypoints" else
             "stage 2: System 1, actions", variant_text=variants.get(self.config.variant, ""),
             has_system2=self.config.has_system2, condition_current_keypoints=self.config.condition_current_keypoints,
+            uses_env_state=self.config.uses_env_state, keypoint_coords=self.config.keypoint_coords,
+            keypoint_motion_scale=(f"{self.config.keypoint_motion_scale:.4f}" if self.config.keypoint_motion_scale
+                                   else None),
             image_size=list(self.config.image_size), n_obs_steps=self.config.n_obs_steps, horizon=self.config.horizon,
             n_action_steps=self.config.n_action_steps, license=license or "apache-2.0", tools=tools, split=split,
             policy_repo_id=getattr(self.config, "repo_id", None),
@@ -363,7 +534,18 @@ class ForgePolicy(PreTrainedPolicy):
         if x.dim() == ndim_single + 1:
             return x
         if training:
-            return x.unsqueeze(1)
+            if self.config.n_obs_steps == 1:
+                return x.unsqueeze(1)
+            if self._history_table is None or "index" not in batch:
+                raise ValueError(f"--policy.n_obs_steps={self.config.n_obs_steps} with history_from_index needs the "
+                                 "training dataset (lerobot-train passes it) and each sample's 'index'; elsewhere pass "
+                                 "dataset_meta=, give windowed inputs, or set --policy.history_from_index=false")
+            win = self._history_table.window(key, batch["index"]).to(x.device, x.dtype)
+            win = win.reshape(x.shape[0], self.config.n_obs_steps, *x.shape[1:])
+            if not torch.allclose(win[:, -1], x, atol=1e-3, rtol=1e-4):
+                raise ValueError(f"the {key} history read from the dataset disagrees with the batch's own current "
+                                 "frame (another dataset or normalisation?): set --policy.history_from_index=false")
+            return win
         q = self._queues[key]
         if not q:
             q.extend([x] * self.config.n_obs_steps)  # pad the start of an episode with the first observation
@@ -390,22 +572,37 @@ class ForgePolicy(PreTrainedPolicy):
             if OBS_KEYPOINTS_FUTURE not in batch:
                 raise KeyError(f"--policy.variant=gt_keypoints needs {OBS_KEYPOINTS_FUTURE} in every batch (an oracle: "
                                "a dataset, or lerobot-eval --env.oracle_keypoints=true)")
-            plan_px = self._current(batch, OBS_KEYPOINTS_FUTURE)
+            plan_px = self._current(batch, OBS_KEYPOINTS_FUTURE)[:, :, idx]
+            if training and c.config_version >= 2:  # the oracle's plan is perturbed as FORGE's (version 1: not)
+                plan_px = self._perturb(plan_px)
         else:
-            if training and c.plan_cache_reuse > 0 and "index" in batch:
-                plan_px = self._cached_plans(batch["index"], image, kp_hist[:, :, idx])
-            else:
-                with torch.no_grad():
-                    plan_px = self._denorm_kp(self.keypoint_flow.sample(image, kp_hist[:, :, idx]))
+            plan_px = self._sample_plan(batch, image, kp_hist[:, :, idx], training)
             self.last_keypoint_plan = plan_px.detach()
             if training:
                 plan_px = self._perturb(plan_px)
-        parts = [self._norm_kp(plan_px).flatten(1)]  # (B, H, len(idx), 2): System 2 predicts only idx
-        if c.condition_current_keypoints:  # x_t: the observed keypoints of the current step
-            parts.insert(0, kp_hist[:, -1, idx].flatten(1))
+        plan = self._norm_kp(plan_px)  # (B, H, len(idx), 2): System 2 predicts only idx
+        current = kp_hist[:, -1, idx]  # x_t: the observed keypoints of the current step, normalised
+        parts = [plan.flatten(1)]
+        if c.condition_current_keypoints:
+            if c.displacement:  # the plan as its motion from x_t, in System 2's own units
+                parts = [((plan - current[:, None]) / c.keypoint_motion_scale).flatten(1)]
+            parts.insert(0, current.flatten(1))
         if c.uses_env_state:
             parts.append(self._initial_points(batch).flatten(1))
         return torch.cat(parts, dim=-1)
+
+    @torch.no_grad()
+    def _sample_plan(self, batch: dict, image: Tensor, kp_hist: Tensor, training: bool) -> Tensor:
+        """(B, H, K, 2) pixels: one System 2 sample per row. In stage-2 training System 2's condition of
+        a frame is computed once (System2ConditionCache) and a fresh plan sampled from it every visit."""
+        c = self.config
+        if training and "index" in batch:
+            if c.plan_cache_reuse > 0:
+                return self._cached_plans(batch["index"], image, kp_hist)
+            if c.cache_system2_condition:
+                cond = self._cond_cache.get(batch["index"], image, kp_hist, self.keypoint_flow.condition)
+                return self._denorm_kp(self.keypoint_flow.sample_from(cond, kp_hist[:, -1]))
+        return self._denorm_kp(self.keypoint_flow.sample(image, kp_hist))
 
     @torch.no_grad()
     def _cached_plans(self, index: Tensor, image: Tensor, kp_hist: Tensor) -> Tensor:

@@ -1,7 +1,8 @@
 """Named flag sets for `forge`, as lerobot-train flags (docs/policy.md shows them in commands).
 
 paper: Appx. A.3 (history 8, chunk 8, batch 64; 240k steps stage 1, 120k stage 2) with a ResNet18
-encoder; cpu: what trains in minutes on a 2-core machine (history 1, the small conv encoder).
+encoder; cpu: what trains in minutes on a 2-core machine (the small conv encoder, the paper's history 8:
+read from the dataset's table by index, `history_from_index`, so it costs no extra video decoding).
 Each stage's cosine schedule decays over that stage's own steps (`--policy.scheduler_decay_steps`).
 """
 
@@ -12,7 +13,7 @@ PRESETS: dict[str, dict[str, str]] = {
         "batch_size": "64", "steps.keypoints": "240000", "steps.actions": "120000",
     },
     "cpu": {
-        "policy.n_obs_steps": "1", "policy.vision_backbone": "cnn", "policy.hidden_dim": "256",
+        "policy.n_obs_steps": "8", "policy.vision_backbone": "cnn", "policy.hidden_dim": "256",
         "policy.num_blocks": "3", "policy.image_feature_dim": "128", "policy.keypoint_feature_dim": "128",
         "batch_size": "64", "steps.keypoints": "3000", "steps.actions": "3000",
     },

@@ -21,7 +21,7 @@ def make(stage, **kw):
               "observation.environment_state": PolicyFeature(FeatureType.ENV, (4,))}
     cfg = ForgeConfig(stage=stage, input_features=inputs, output_features={"action": PolicyFeature(FeatureType.ACTION, (7,))},
                       image_feature_dim=32, keypoint_feature_dim=32, hidden_dim=64, num_blocks=1, time_embed_dim=16,
-                      n_obs_steps=1, device="cpu", **kw)
+                      n_obs_steps=1, device="cpu", keypoint_motion_scale=0.1, **kw)
     return ForgePolicy(cfg)
 
 

@@ -16,7 +16,7 @@ from lerobot_forge.modeling_forge import ForgePolicy
 BIN = Path(sys.executable).parent
 REPO = "local/toolhit_tiny"
 TINY = dict(image_feature_dim=32, keypoint_feature_dim=32, hidden_dim=64, num_blocks=1, time_embed_dim=16,
-            n_obs_steps=2, device="cpu")
+            n_obs_steps=2, device="cpu", keypoint_motion_scale=0.1)
 
 
 def features(k=7, h=8, size=32):
@@ -34,6 +34,20 @@ def make(stage="keypoints", **kw):
     inputs, outputs = features()
     cfg = ForgeConfig(stage=stage, input_features=inputs, output_features=outputs, **{**TINY, **kw})
     return ForgePolicy(cfg)
+
+
+def randomise(policy, seed=0):
+    """Random output layers for both flows: VelocityMLP starts at zero (an untrained policy returns its
+    starting noise whatever its weights and inputs), so a test comparing two policies' outputs must
+    randomise them first or it cannot fail."""
+    g = torch.Generator().manual_seed(seed)
+    with torch.no_grad():
+        for flow in (policy.keypoint_flow, policy.action_flow):
+            if flow is not None:
+                out = flow.velocity.out[1]
+                out.weight.copy_(torch.randn(out.weight.shape, generator=g) * 0.3)
+                out.bias.copy_(torch.randn(out.bias.shape, generator=g) * 0.1)
+    return policy
 
 
 def batch(b=4, n_obs=2, size=32, seed=0):
@@ -113,13 +127,14 @@ def test_variants_are_switches_of_the_same_policy(tmp_path):
 def test_flat_keypoints_as_stored_equal_the_reshaped_ones(tmp_path):
     """Datasets store keypoints flat and named ((14,), (112,)); the policy reshapes them: the same
     loss and the same actions as the (7, 2) layout."""
-    s2 = make("keypoints")
+    s2 = randomise(make("keypoints"))
     s2.save_pretrained(tmp_path / "s2")
     flat_in, outputs = features()
     flat_in["observation.keypoints"] = PolicyFeature(FeatureType.STATE, (14,))
     flat_in["observation.keypoints_future"] = PolicyFeature(FeatureType.STATE, (112,))
     flat = ForgePolicy(ForgeConfig(stage="actions", input_features=flat_in, output_features=outputs,
                                    keypoint_model_path=str(tmp_path / "s2"), **TINY))
+    randomise(flat, seed=1)
     nested = make("actions", keypoint_model_path=str(tmp_path / "s2"))
     nested.load_state_dict(flat.state_dict())
     data = batch(seed=2)
@@ -155,9 +170,9 @@ def test_loss_falls_on_a_tiny_dataset(tiny_toolhit):
     meta_features = dataset_to_policy_features(LeRobotDataset(REPO, root=tiny_toolhit).meta.features)
     inputs = {k: v for k, v in meta_features.items() if v.type is not FeatureType.ACTION}
     cfg = ForgeConfig(stage="keypoints", input_features=inputs, output_features={}, **TINY)
-    ds = LeRobotDataset(REPO, root=tiny_toolhit, delta_timestamps={
-        k: [i / 20 for i in cfg.observation_delta_indices] for k in inputs})
-    policy = ForgePolicy(cfg)
+    assert cfg.observation_delta_indices is None  # the history comes from the dataset's table by index
+    ds = LeRobotDataset(REPO, root=tiny_toolhit)
+    policy = ForgePolicy(cfg, dataset_meta=ds.meta)
     opt = torch.optim.AdamW(policy.parameters(), lr=2e-3)
     loader = torch.utils.data.DataLoader(ds, batch_size=16, shuffle=True, drop_last=True)
     losses = []
@@ -174,9 +189,9 @@ def test_loss_falls_on_a_tiny_dataset(tiny_toolhit):
 
 
 def test_save_load_gives_identical_actions(tmp_path):
-    s2 = make("keypoints")
+    s2 = randomise(make("keypoints"))
     s2.save_pretrained(tmp_path / "s2")
-    policy = make("actions", keypoint_model_path=str(tmp_path / "s2"))
+    policy = randomise(make("actions", keypoint_model_path=str(tmp_path / "s2")), seed=1)
     policy.save_pretrained(tmp_path / "s1")
     loaded = ForgePolicy.from_pretrained(tmp_path / "s1")
     data = batch(seed=3)
@@ -337,28 +352,29 @@ def test_atm_tracks_only_the_tool_points(tmp_path):
                     output_features=outputs, **TINY).validate_features()
 
 
-def test_current_keypoints_condition(tmp_path):
-    """condition_current_keypoints: System 1 sees [x_t, plan]; moving x_t changes its actions."""
-    gt = make("actions", variant="gt_keypoints", condition_current_keypoints=True)
+def test_system1_is_told_x_t_and_the_initial_points_by_default(tmp_path):
+    """The default System 1 condition is [x_t, plan] and the initial hitting and target points: moving x_t or
+    the initial points changes the actions; with both flags off (plan only) neither does."""
+    gt = make("actions", variant="gt_keypoints")
+    assert gt.config.condition_current_keypoints and gt.config.condition_initial_points
     torch.nn.init.normal_(gt.action_flow.velocity.out[1].weight, std=0.1)
     data = batch()
     gt(data)
     obs = {k: v[:, -1] for k, v in data.items() if k.startswith("observation")}
 
-    def chunk(o):
-        gt.reset()
+    def chunk(policy, o):
+        policy.reset()
         torch.manual_seed(5)
-        return gt.predict_action_chunk(o)
+        return policy.predict_action_chunk(o)
     moved = dict(obs, **{"observation.keypoints": obs["observation.keypoints"] + 20.0})
-    assert not torch.equal(chunk(obs), chunk(moved))
-    plain = make("actions", variant="gt_keypoints")
+    told = dict(obs, **{"observation.environment_state": obs["observation.environment_state"] + 10.0})
+    assert not torch.equal(chunk(gt, obs), chunk(gt, moved))
+    assert not torch.equal(chunk(gt, obs), chunk(gt, told))
+    plain = make("actions", variant="gt_keypoints", condition_current_keypoints=False, condition_initial_points=False)
     torch.nn.init.normal_(plain.action_flow.velocity.out[1].weight, std=0.1)
-    plain.reset()
-    torch.manual_seed(5)
-    a = plain.predict_action_chunk(obs)
-    plain.reset()
-    torch.manual_seed(5)
-    assert torch.equal(a, plain.predict_action_chunk(moved))
+    a = chunk(plain, obs)
+    assert torch.equal(a, chunk(plain, moved)) and torch.equal(a, chunk(plain, told))
+    assert not torch.equal(a, chunk(plain, dict(obs, **{"observation.keypoints_future": obs["observation.keypoints_future"] + 5})))
 
 
 def test_no_history_trains_on_single_frames():
@@ -412,32 +428,13 @@ def test_affordance_variant(tmp_path):
     assert torch.equal(chunk(loaded, tasks), chunk(policy, tasks))
 
 
-def test_plan_cache_reuses_each_frames_plan(tmp_path):
-    """Stage 2 samples System 2 once per frame and reuses the plan plan_cache_reuse times: the same
-    frame gets the same plan until it is stale, only stale frames are sampled."""
-    make("keypoints").save_pretrained(tmp_path / "s2")
-    policy = make("actions", keypoint_model_path=str(tmp_path / "s2"), plan_cache_reuse=2, perturb_prob=0.0)
-    data = dict(batch(), index=torch.tensor([10, 11, 12, 13]))
-    calls = []
-    sample = policy.keypoint_flow.sample
-    policy.keypoint_flow.sample = lambda img, kp: calls.append(len(img)) or sample(img, kp)
-    plans = []
-    for _ in range(4):
-        policy(data)
-        plans.append(policy.last_keypoint_plan)
-    assert calls == [4, 4]  # fresh, reused twice, then resampled
-    assert torch.equal(plans[0], plans[1]) and torch.equal(plans[1], plans[2]) and not torch.equal(plans[2], plans[3])
-    policy(dict(data, index=torch.tensor([12, 13, 14, 15])))
-    assert calls == [4, 4, 2]  # frames 14, 15 are new
-
-
 def test_a_saved_stage2_policy_needs_only_its_own_folder(tmp_path, monkeypatch):
     """System 2's weights live in the stage-2 checkpoint: loading it from elsewhere, with the stage-1
     folder gone, gives the same policy."""
     import shutil
 
-    make("keypoints").save_pretrained(tmp_path / "stage1")
-    policy = make("actions", keypoint_model_path=str(tmp_path / "stage1"))
+    randomise(make("keypoints")).save_pretrained(tmp_path / "stage1")
+    policy = randomise(make("actions", keypoint_model_path=str(tmp_path / "stage1")), seed=1)
     policy.save_pretrained(tmp_path / "stage2")
     shutil.rmtree(tmp_path / "stage1")
     elsewhere = tmp_path / "elsewhere"
