@@ -70,6 +70,9 @@ def features(image_size: int) -> dict:
     }
 
 
+MAX_SEED_OFFSET = 90_000  # seeds of a tool and setting: 100000 from group_seed's base
+
+
 def group_seed(tool: str, setting: int, attempt: int) -> int:
     """Deterministic, distinct seeds per tool, setting and attempt."""
     return (zlib.crc32(f"{tool}/{setting}".encode()) % 10_000) * 100_000 + attempt
@@ -91,7 +94,7 @@ def split_root(root: Path, split: str) -> Path:
 
 class SimBuilder:
     def __init__(self, tools, settings, episodes, root, repo_id, image_size=128, max_attempts_factor=3,
-                 mppi: MPPIConfig | None = None, splits: bool = True):
+                 mppi: MPPIConfig | None = None, splits: bool = True, seed_offset: int = 0):
         self.tools, self.settings, self.episodes = list(tools), list(settings), int(episodes)
         self.root = Path(root)
         self.work = self.root.with_name(self.root.name + ".build")
@@ -100,6 +103,9 @@ class SimBuilder:
         self.max_attempts = max(1, int(max_attempts_factor * self.episodes))
         self.splits = splits  # False: no DIR_seen / DIR_unseen (a shard of a sharded build; the combined build has them)
         self.mppi = mppi or MPPIConfig()
+        # attempt n of a tool and setting runs seed group_seed(tool, setting, seed_offset + n): a build with
+        # another offset (an evaluation set, e.g. 50000) draws episodes disjoint from the default build's
+        self.seed_offset = int(seed_offset)
         # every field that changes what is built; the MPPI thread count only changes the speed
         # (mujoco.rollout is deterministic per sample), so it is recorded but not compared
         self.manifest = {
@@ -107,6 +113,8 @@ class SimBuilder:
             "episodes": self.episodes, "image_size": self.image_size,
             "mppi": {k: v for k, v in asdict(self.mppi).items() if k not in ("stages", "nthread")},
         }
+        if self.seed_offset:  # recorded only when set, so builds made before the option stay resumable
+            self.manifest["seed_offset"] = self.seed_offset
 
     # ------------------------------------------------------------------ checks
     def split_roots(self) -> dict[str, Path]:
@@ -175,7 +183,7 @@ class SimBuilder:
                     env = ToolHitEnv(tool=tool, setting=setting, obs_type="agent_pos")
                     planner = MPPIPlanner(env, self.mppi)
                 t = time.perf_counter()
-                rec = plan_episode(env, group_seed(tool, setting, n), planner=planner)
+                rec = plan_episode(env, group_seed(tool, setting, self.seed_offset + n), planner=planner)
                 rec.update(attempt=n, seconds=time.perf_counter() - t)
                 write_json_atomic(gdir / f"attempt_{n:05d}.json", rec)
                 attempts.append(rec)
@@ -367,6 +375,9 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--repo-id", required=True, help="USER/NAME of the dataset")
     p.add_argument("--image-size", type=int, default=128, help="agentview image size, pixels")
     p.add_argument("--max-attempts-factor", type=float, default=3.0, help="attempts per demo before giving up")
+    p.add_argument("--seed-offset", type=int, default=0,
+                   help="start each tool and setting's seeds this far on (e.g. 50000: a held-out evaluation build "
+                        "whose episodes no default build holds)")
     p.add_argument("--push-to-hub", action="store_true", help="upload the finished dataset with a dataset card")
     p.add_argument("--private", action="store_true", help="with --push-to-hub: a private repository")
     d = MPPIConfig()
@@ -404,6 +415,12 @@ def main(argv: list[str] | None = None) -> None:
             raise BuildError(f"--repo-id {args.repo_id!r}: use the form USER/NAME")
         if min(args.mppi_samples, args.mppi_horizon) < 1 or args.mppi_temperature <= 0 or args.mppi_noise <= 0:
             raise BuildError("--mppi-samples/--mppi-horizon must be >= 1 and --mppi-temperature/--mppi-noise > 0")
+        if not 0 <= args.seed_offset <= MAX_SEED_OFFSET:
+            raise BuildError(f"--seed-offset {args.seed_offset}: choose 0..{MAX_SEED_OFFSET} (each tool and setting has "
+                             "100000 seeds; the attempts run from the offset on)")
+        if args.seed_offset and args.seed_offset < args.max_attempts_factor * args.episodes:
+            raise BuildError(f"--seed-offset {args.seed_offset} overlaps the default build's first "
+                             f"{int(args.max_attempts_factor * args.episodes)} attempts; choose a larger offset (e.g. 50000)")
         if args.mppi_threads < 1:
             raise BuildError("--mppi-threads must be >= 1")
         if args.shards < 1 or args.workers < 1:
@@ -413,7 +430,7 @@ def main(argv: list[str] | None = None) -> None:
         cfg = MPPIConfig(samples=args.mppi_samples, horizon=args.mppi_horizon, temperature=args.mppi_temperature,
                          noise=args.mppi_noise, nthread=args.mppi_threads)
         b = SimBuilder(tools, settings, args.episodes, args.root, args.repo_id, args.image_size,
-                       args.max_attempts_factor, cfg)
+                       args.max_attempts_factor, cfg, seed_offset=args.seed_offset)
         start = time.perf_counter()
         if b.check_outputs():
             print(f"{b.root} is already complete")

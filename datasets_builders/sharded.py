@@ -50,7 +50,8 @@ def build_shard(spec: dict, k: int) -> Path:
     quiet(spec.get("verbose", False))
     tools = shard_tools(spec["tools"], spec["shards"])[k]
     b = SimBuilder(tools, spec["settings"], spec["episodes"], shard_root(spec["root"], k), spec["repo_id"],
-                   spec["image_size"], spec["max_attempts_factor"], spec["mppi"], splits=False)
+                   spec["image_size"], spec["max_attempts_factor"], spec["mppi"], splits=False,
+                   seed_offset=spec.get("seed_offset", 0))
     if not b.check_outputs():
         b.plan()
         b.assemble()
@@ -156,7 +157,7 @@ def build_sharded(builder, shards: int, executor: str = "local", workers: int = 
     spec = {"tools": builder.tools, "settings": builder.settings, "episodes": builder.episodes,
             "root": str(builder.root), "repo_id": builder.repo_id, "image_size": builder.image_size,
             "max_attempts_factor": builder.max_attempts / builder.episodes, "mppi": builder.mppi,
-            "shards": shards, "verbose": verbose}
+            "shards": shards, "verbose": verbose, "seed_offset": builder.seed_offset}
     roots = run_shards(spec, executor, workers, slurm)
     combine(roots, builder)
     if not keep_shards:

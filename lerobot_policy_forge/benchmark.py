@@ -2,7 +2,9 @@
 
     forge-benchmark --dataset data/toolhit --out outputs/benchmark --table all --steps 1500
 
-  main            Tab. 1, 4-to-3: forge, forge_xt (System 1 also told the current keypoints), fm, dp, atm
+  main            Tab. 1, 4-to-3: forge, forge_plan_only (System 1 told the plan alone), fm, dp, atm
+  planner         System 2's plans against copying x_t and constant velocity, on held-out episodes
+                  (--planner-dataset), at every checkpoint of the stage-1 run (planner_metric.py)
   representation  Tab. 2: fm, fm_affordance (+ affordance image), fm_keypoints (+ oracle keypoint trajectories)
   diversity       Tab. 3: forge_1to6 (stage 2 on the hammer), forge_4to3 (= main's forge), forge_6to1 (all but the book)
   tracking        not in the paper: main's forge with the simulator's keypoints and with the online tracker's
@@ -10,7 +12,8 @@
 --dataset is a forge-build-sim --root: DIR (all 7 tools: both stage-1 runs, action-free use) with
 DIR_seen beside it (the 4 seen tools: every action policy of Tab. 1 and 2). Tab. 3's training sets
 are cut from DIR by LeRobot's own `split_dataset` into OUT/data/. Every training run has its own
-LeRobot output_dir (OUT/runs/NAME) and the same budget, --steps at --batch-size (stage 1 too); every
+LeRobot output_dir (OUT/runs/NAME) and the same budget, --steps at --batch-size (the System 2 runs,
+stage 1, --stage1-steps: twice --steps by default, as the paper's 240k vs 120k); every
 evaluation is one `lerobot-eval` per tool over the three settings with --episodes-per-setting
 rollouts from seed --eval-seed (the builder's seeds are >= 100000: disjoint), in OUT/eval/.
 
@@ -42,14 +45,15 @@ SEEN = ["hammer", "tobject", "pickaxe", "mustard"]
 UNSEEN = ["scoop", "shoe", "book"]
 SETTINGS = [1, 2, 3]
 TABLES = {
-    "main": ["forge", "forge_xt", "fm", "dp", "atm"],
+    "main": ["forge", "forge_plan_only", "fm", "dp", "atm"],
     "representation": ["fm", "fm_affordance", "fm_keypoints"],
     "diversity": ["forge_1to6", "forge_4to3", "forge_6to1"],
     # not in the paper: the main table's FORGE checkpoint told keypoints from the online tracker a robot runs
     "tracking": ["forge", "forge_tracked"],
 }
 LABELS = {
-    "forge": "FORGE", "forge_xt": "FORGE, System 1 on [x_t, plan]", "fm": "FM", "dp": "DP (LeRobot diffusion)",
+    "forge": "FORGE", "forge_plan_only": "FORGE, System 1 on the plan alone", "forge_xt": "FORGE, System 1 on [x_t, plan]",
+    "fm": "FM", "dp": "DP (LeRobot diffusion)",
     "atm": "ATM-style", "fm_affordance": "FM + affordance image", "fm_keypoints": "FM + keypoint trajectories (oracle)",
     "forge_1to6": "FORGE (1-to-6)", "forge_4to3": "FORGE (4-to-3)", "forge_6to1": "FORGE (6-to-1)",
     "forge_tracked": "FORGE, tracked keypoints",
@@ -71,19 +75,29 @@ PAPER = {
     "tracking": {},
 }
 # LeRobot's diffusion, sized for a CPU (a 1.5 s step at batch 64 on 2 cores; LeRobot's defaults, a
-# 264M-parameter U-Net, take ~18 s): no history as forge's cpu preset, the inputs every method gets
+# 264M-parameter U-Net, take ~18 s): no history (DP's history is images too, each through its ResNet, and
+# LeRobot's window decodes each: forge's history 8 is state and keypoints only), the inputs every method gets
 # (image, observation.state, observation.environment_state: it reads no other observation feature),
 # ResNet18 from scratch (offline) with group norm, U-Net (128, 256, 512), DDIM with 10 steps; random
 # crops of 7/8 of the image side in training (112 of 128 px; centre crops in evaluation), as DP does.
+# LeRobot's diffusion normalises VISUAL, STATE and ACTION only: observation.environment_state (the initial
+# hitting and target points, 0..image side pixels) gets its own MIN_MAX entry, to [-1, 1] as the state.
+DP_NORMALIZATION = '--policy.normalization_mapping={"VISUAL": "MEAN_STD", "STATE": "MIN_MAX", "ACTION": "MIN_MAX", "ENV": "MIN_MAX"}'
 DP_FLAGS = {
-    "cpu": ["--policy.type=diffusion", "--policy.n_obs_steps=1", "--policy.horizon=16", "--policy.n_action_steps=8",
+    "cpu": ["--policy.type=diffusion", DP_NORMALIZATION, "--policy.n_obs_steps=1", "--policy.horizon=16",
+            "--policy.n_action_steps=8",
             "--policy.down_dims=[128,256,512]", "--policy.vision_backbone=resnet18",
             "--policy.pretrained_backbone_weights=null", "--policy.use_group_norm=true",
             "--policy.noise_scheduler_type=DDIM", "--policy.num_inference_steps=10"],
-    "paper": ["--policy.type=diffusion", "--policy.n_obs_steps=2", "--policy.horizon=16", "--policy.n_action_steps=8",
+    "paper": ["--policy.type=diffusion", DP_NORMALIZATION, "--policy.n_obs_steps=2", "--policy.horizon=16",
+              "--policy.n_action_steps=8",
               "--policy.pretrained_backbone_weights=null", "--policy.use_group_norm=true",
               "--policy.noise_scheduler_type=DDIM", "--policy.num_inference_steps=10"],
 }
+
+
+# System 1 on the plan X^_{t+1:t+H} alone: neither x_t nor the initial hitting and target points
+PLAN_ONLY = ["--policy.condition_current_keypoints=false", "--policy.condition_initial_points=false"]
 
 
 class BenchmarkError(RuntimeError):
@@ -111,7 +125,8 @@ class Method:
 def methods(out: Path) -> dict[str, Method]:
     others = [t for t in TOOLS if t != "hammer"]
     return {
-        "forge": Method("forge", "forge", UNSEEN), "forge_xt": Method("forge_xt", "forge_xt", UNSEEN),
+        "forge": Method("forge", "forge", UNSEEN),
+        "forge_plan_only": Method("forge_plan_only", "forge_plan_only", UNSEEN),
         "fm": Method("fm", "fm", UNSEEN), "dp": Method("dp", "dp", UNSEEN), "atm": Method("atm", "atm", UNSEEN),
         "fm_affordance": Method("fm_affordance", "fm_affordance", UNSEEN),
         "fm_keypoints": Method("fm_keypoints", "fm_keypoints", UNSEEN, ["--env.oracle_keypoints=true"]),
@@ -138,8 +153,7 @@ def runs(out: Path, preset: str) -> dict[str, Run]:
         "stage1": Run("stage1", "full", forge("keypoints")),
         "stage1_atm": Run("stage1_atm", "full", [*forge("keypoints"), "--policy.variant=atm"]),
         "forge": Run("forge", "seen", [*s2, stage1("stage1")], ["stage1"]),
-        "forge_xt": Run("forge_xt", "seen", [*s2, stage1("stage1"), "--policy.condition_current_keypoints=true"],
-                        ["stage1"]),
+        "forge_plan_only": Run("forge_plan_only", "seen", [*s2, stage1("stage1"), *PLAN_ONLY], ["stage1"]),
         "fm": Run("fm", "seen", [*s2, "--policy.variant=fm"]),
         "dp": Run("dp", "seen", DP_FLAGS[preset]),
         "atm": Run("atm", "seen", [*s2, "--policy.variant=atm", stage1("stage1_atm")], ["stage1_atm"]),
@@ -223,13 +237,18 @@ def log_speed(log: Path) -> dict:
             "log_lines": len(updt)}
 
 
+def run_steps(name: str, args) -> int:
+    """A run's budget: --stage1-steps for the System 2 runs (stage1, stage1_atm), --steps for the rest."""
+    return args.stage1_steps if name.startswith("stage1") else args.steps
+
+
 def train(run: Run, args) -> None:
     run_dir, log = args.out / "runs" / run.name, args.out / "logs" / f"{run.name}.log"
-    done = last_step(run_dir)
-    if done >= args.steps:
+    done, steps = last_step(run_dir), run_steps(run.name, args)
+    if done >= steps:
         return
     for need in run.needs:
-        if last_step(args.out / "runs" / need) < args.steps:
+        if last_step(args.out / "runs" / need) < run_steps(need, args):
             raise BenchmarkError(f"run {run.name} needs {need}, which is not finished")
     if run.data not in ("full", "seen"):
         make_split(run.data, args)
@@ -239,23 +258,23 @@ def train(run: Run, args) -> None:
         write_affordance_dir(args.out / "affordance")
     log.parent.mkdir(parents=True, exist_ok=True)
     if done > 0:
-        print(f"  {run.name}: resuming at step {done}/{args.steps} (log {log})", flush=True)
+        print(f"  {run.name}: resuming at step {done}/{steps} (log {log})", flush=True)
         cmd = [str(BIN / "lerobot-train"), "--resume=true",
                f"--config_path={run_dir / 'checkpoints' / 'last' / 'pretrained_model' / 'train_config.json'}"]
     else:
         if run_dir.exists():
             shutil.rmtree(run_dir)  # killed before its first checkpoint: nothing to keep
-        print(f"  {run.name}: training {args.steps} steps (log {log})", flush=True)
+        print(f"  {run.name}: training {steps} steps (log {log})", flush=True)
         repo_id, root = dataset_of(run.data, args)
-        sized = [f"--policy.scheduler_decay_steps={args.steps}"] if "--policy.type=forge" in run.flags else []
+        sized = [f"--policy.scheduler_decay_steps={steps}"] if "--policy.type=forge" in run.flags else []
         if "--policy.type=diffusion" in run.flags:
             info = json.loads((root / "meta" / "info.json").read_text())
             side = min(info["features"]["observation.images.agentview"]["shape"][:2])
             crop = int(round(side * 7 / 8))
             sized.append(f"--policy.crop_shape=[{crop},{crop}]")
         cmd = [str(BIN / "lerobot-train"), f"--dataset.repo_id={repo_id}", f"--dataset.root={root}", *run.flags,
-               *sized, f"--steps={args.steps}", f"--batch_size={args.batch_size}",
-               f"--save_freq={min(args.save_freq, args.steps)}", f"--log_freq={args.log_freq}",
+               *sized, f"--steps={steps}", f"--batch_size={args.batch_size}",
+               f"--save_freq={min(args.save_freq, steps)}", f"--log_freq={args.log_freq}",
                f"--policy.device={args.device}", "--policy.push_to_hub=false", "--wandb.enable=false",
                f"--num_workers={args.num_workers}", f"--seed={args.train_seed}", f"--output_dir={run_dir}"]
     t = time.time()
@@ -263,7 +282,7 @@ def train(run: Run, args) -> None:
         f.write(f"\n$ {' '.join(cmd)}\n")
         f.flush()
         rc = subprocess.run(cmd, stdout=f, stderr=subprocess.STDOUT, cwd=REPO).returncode
-    if rc != 0 or last_step(run_dir) < args.steps:
+    if rc != 0 or last_step(run_dir) < steps:
         raise BenchmarkError(f"lerobot-train for {run.name} failed (exit {rc}); see the end of {log}; rerun the same "
                              "command to continue from its last checkpoint")
     wall = run_dir / "benchmark_wall_s.json"
@@ -362,11 +381,11 @@ def hypotheses(table: str, m: dict) -> dict:
         t = compare(m["forge"], m["atm"])
         out["H3"] = {"claim": "keypoint trajectories must be function-aware: FORGE beats the ATM-style generic tracks",
                      "tests": {"forge>atm": t}, "verdict": verdict([t])}
-    if table == "main" and have("forge", "forge_xt"):
-        t = compare(m["forge_xt"], m["forge"])
-        out["current_keypoints"] = {"claim": "System 1 on [x_t, plan] beats the plan alone (not a paper hypothesis: "
-                                             "decides the default)", "tests": {"forge_xt>forge": t},
-                                    "verdict": verdict([t])}
+    if table == "main" and have("forge", "forge_plan_only"):
+        t = compare(m["forge"], m["forge_plan_only"])
+        out["full_condition"] = {"claim": "System 1 on [x_t, plan] and the initial points (the default) beats the "
+                                          "plan alone (not a paper hypothesis: decides the default)",
+                                 "tests": {"forge>forge_plan_only": t}, "verdict": verdict([t])}
     if table == "representation" and have("fm", "fm_affordance", "fm_keypoints"):
         tests = [compare(m["fm_keypoints"], m["fm_affordance"]), compare(m["fm_keypoints"], m["fm"])]
         out["H2"] = {"claim": "keypoint trajectories are the best condition: FM + keypoints beats FM + affordance "
@@ -383,6 +402,12 @@ def hypotheses(table: str, m: dict) -> dict:
                               "tested on: 4-to-3 vs 1-to-6 on scoop, shoe, book; 6-to-1 vs 4-to-3 on book)",
                      "tests": {"4to3>1to6": tests[0], "6to1>4to3": tests[1]}, "verdict": verdict(tests)}
     return out
+
+
+def budget(args) -> dict:
+    return {"steps": args.steps, "stage1_steps": args.stage1_steps, "batch_size": args.batch_size,
+            "note": "every action policy trains --steps at --batch-size; FORGE's and ATM-style's System 2 "
+                    "(stage 1) --stage1-steps on the action-free data besides"}
 
 
 def build_table(table: str, names: list[str], args, evaluated: dict[str, dict]) -> dict:
@@ -405,9 +430,7 @@ def build_table(table: str, names: list[str], args, evaluated: dict[str, dict]) 
                "frames": info["total_frames"], "seen_episodes": seen["total_episodes"],
                "episodes_per_tool_setting": per_group[0] if len(per_group) == 1 else per_group}
     return {"table": table, "preset": args.preset, "dataset": dataset,
-            "budget": {"steps": args.steps, "batch_size": args.batch_size,
-                       "note": "every method trains --steps at --batch-size; FORGE's and ATM-style's System 2 "
-                               "(stage 1) the same on the action-free data besides"},
+            "budget": budget(args),
             "episodes_per_setting": args.episodes_per_setting, "eval_seed": args.eval_seed,
             "methods": ms, "missing": [n for n in names if n not in ms], "paper": PAPER[table],
             "hypotheses": hypotheses(table, ms), "training": speed}
@@ -422,7 +445,8 @@ def run_table(table: str, names: list[str], args) -> dict:
         for dep in r.needs + [r.name]:
             if dep not in needed:
                 needed.append(dep)
-    print(f"{table}: runs {', '.join(needed)}; {args.steps} steps x batch {args.batch_size} each", flush=True)
+    print(f"{table}: runs {', '.join(needed)}; {args.steps} steps x batch {args.batch_size} each (System 2 runs "
+          f"{args.stage1_steps})", flush=True)
     for r in needed:
         train(all_runs[r], args)
     evaluated = {}
@@ -472,11 +496,21 @@ def parse_args(argv=None):
     p.add_argument("--dataset", type=Path, required=True, help="forge-build-sim --root (DIR_seen beside it)")
     p.add_argument("--repo-id", default=None, help="the build's --repo-id (default: read from DIR/meta)")
     p.add_argument("--out", type=Path, required=True, help="runs, evaluations and logs (outside the repo)")
-    p.add_argument("--table", default="main", choices=[*TABLES, "all"])
+    p.add_argument("--table", default="main", choices=[*TABLES, "planner", "all"],
+                   help="a table, 'planner' (System 2's plans; needs --planner-dataset) or 'all' (planner included "
+                        "when --planner-dataset is given)")
     p.add_argument("--preset", default="cpu", choices=["cpu", "paper"])
     p.add_argument("--methods", default=None, help="comma list: only these rows (default: the table's)")
     p.add_argument("--episodes-per-setting", type=int, default=30)
-    p.add_argument("--steps", type=int, default=None, help="every run's steps (default: the preset's stage-2 steps)")
+    p.add_argument("--steps", type=int, default=None,
+                   help="every action policy's steps (default: the preset's stage-2 steps)")
+    p.add_argument("--stage1-steps", type=int, default=None,
+                   help="System 2's steps (runs stage1, stage1_atm; default: twice --steps, as the paper's 240k vs 120k)")
+    p.add_argument("--planner-dataset", type=Path, default=None,
+                   help="--table planner: a forge-build-sim root of held-out episodes, all 7 tools (e.g. built with "
+                        "--seed-offset 50000)")
+    p.add_argument("--planner-stride", type=int, default=2, help="--table planner: every N-th frame is measured")
+    p.add_argument("--planner-samples", type=int, default=8, help="--table planner: System 2 samples per frame")
     p.add_argument("--batch-size", type=int, default=64)
     p.add_argument("--save-freq", type=int, default=250, help="checkpoint every N steps (a kill loses < N steps)")
     p.add_argument("--log-freq", type=int, default=50)
@@ -491,8 +525,9 @@ def parse_args(argv=None):
     p.add_argument("--figure", type=Path, default=REPO / "docs" / "figures" / "benchmark.png")
     args = p.parse_args(argv)
     # absolute: lerobot-train and lerobot-eval run in the repository, not in the caller's folder
-    for name in ("dataset", "out", "results_dir", "docs", "figure"):
-        setattr(args, name, getattr(args, name).absolute())
+    for name in ("dataset", "out", "results_dir", "docs", "figure", "planner_dataset"):
+        if getattr(args, name) is not None:
+            setattr(args, name, getattr(args, name).absolute())
     from lerobot_forge.presets import PRESETS
 
     try:
@@ -502,12 +537,21 @@ def parse_args(argv=None):
     if not args.eval_settings or any(s not in SETTINGS for s in args.eval_settings):
         p.error(f"--eval-settings: choose from {SETTINGS}")
     args.steps = args.steps if args.steps is not None else int(PRESETS[args.preset]["steps.actions"])
-    for name in ("steps", "batch_size", "episodes_per_setting", "save_freq", "log_freq", "eval_batch"):
+    args.stage1_steps = args.stage1_steps if args.stage1_steps is not None else 2 * args.steps
+    for name in ("steps", "stage1_steps", "batch_size", "episodes_per_setting", "save_freq", "log_freq", "eval_batch",
+                 "planner_stride", "planner_samples"):
         if getattr(args, name) < 1:
             p.error(f"--{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")
     if args.num_workers < 0:
         p.error(f"--num-workers must be >= 0, got {args.num_workers}")
-    tables = list(TABLES) if args.table == "all" else [args.table]
+    if args.table == "planner" and args.planner_dataset is None:
+        p.error("--table planner needs --planner-dataset: a held-out build, e.g. forge-build-sim --tools all "
+                "--settings 1,2,3 --episodes 2 --seed-offset 50000 --root data/toolhit_eval")
+    if args.planner_dataset is not None and not (args.planner_dataset / "meta" / "info.json").exists():
+        p.error(f"--planner-dataset {args.planner_dataset} is not a LeRobotDataset (no meta/info.json); build it "
+                "with forge-build-sim --seed-offset 50000")
+    args.planner = args.table == "planner" or (args.table == "all" and args.planner_dataset is not None)
+    tables = list(TABLES) if args.table == "all" else [] if args.table == "planner" else [args.table]
     wanted = {t: TABLES[t] for t in tables}
     if args.methods:
         chosen = [m.strip() for m in args.methods.split(",") if m.strip()]
@@ -532,13 +576,20 @@ def main(argv: list[str] | None = None) -> None:
             seen = splits.get("split_datasets", {}).get("seen", {}).get("repo_id")
             args.repo_id = seen.removesuffix("_seen") if seen else f"local/{args.dataset.name}"
         args.out.mkdir(parents=True, exist_ok=True)
+        if args.planner:
+            from .planner_report import run_planner
+
+            run_planner(args)
         for table, names in args.wanted.items():
             t = run_table(table, names, args)
             args.results_dir.mkdir(parents=True, exist_ok=True)
             path = args.results_dir / f"benchmark_{table}.json"
             if path.exists() and set(names) != set(TABLES[table]):  # a subset of rows: keep the others
                 old = json.loads(path.read_text())
-                if old.get("budget", {}).get("steps") == args.steps and old.get("preset") == args.preset:
+                ob = old.get("budget", {})
+                same = (ob.get("steps"), ob.get("stage1_steps"), old.get("preset")) == (args.steps, args.stage1_steps,
+                                                                                       args.preset)
+                if same:
                     t["methods"] = {**{k: v for k, v in old["methods"].items() if k not in t["methods"]},
                                     **t["methods"]}
                     t["missing"] = [n for n in TABLES[table] if n not in t["methods"]]

@@ -18,6 +18,16 @@ TITLES = {"main": "Table 1: unseen-tool success, 4-to-3 (hammer, tobject, pickax
           "diversity": "Table 3: action-labelled tool diversity (stage 2 on 1, 4 or 6 tools)",
           "tracking": "Deployment check (not in the paper): FORGE with the simulator's keypoints vs the online tracker's"}
 
+PLANNER_INTRO = """How good are the plans FORGE acts on? `forge-benchmark --table planner --planner-dataset DIR`
+measures System 2 (run `stage1`) at every checkpoint it saved, on held-out episodes of all 7 tools
+x 3 settings (`forge-build-sim --seed-offset 50000`: seeds no training build holds): the pixel error
+of its plans against the recorded keypoints over t+1..t+8 (ADE), at t+8 (FDE) and of the hitting
+point alone, for one sample and for the mean of the samples, against copying x_t (standing still)
+and constant velocity from the history (x_{t-1} -> x_t, continued). Seen: hammer, tobject, pickaxe,
+mustard; unseen: scoop, shoe, book (System 2 trains on all 7 tools' action-free data, as the paper's
+stage 1; the episodes here are new).
+"""
+
 INTRO = """# Benchmark: the paper's three tables on ToolHit
 
 ```bash
@@ -45,13 +55,13 @@ all train for the same `--steps` at the same `--batch-size` on the same episodes
 
 | key | what it is |
 |---|---|
-| `forge` | FORGE: System 2 (`--policy.stage=keypoints`) on all 7 tools' action-free keypoints (run `stage1`), frozen; System 1 on the 4 seen tools conditioned on System 2's plan X^_{t+1:t+8} (perturbed 1-5 px, p = 0.5) |
-| `forge_xt` | the same, System 1 conditioned on [x_t, X^_{t+1:t+8}] (`--policy.condition_current_keypoints=true`): the observed keypoints of the current step before the plan, Eq. 5's X_{t:t+H} |
+| `forge` | FORGE: System 2 (`--policy.stage=keypoints`, displacement coordinates) on all 7 tools' action-free keypoints (run `stage1`, `--stage1-steps`), frozen; System 1 on the 4 seen tools conditioned on [x_t, X^_{t+1:t+8}] (Eq. 5's X_{t:t+H}: the current keypoints, then a fresh System 2 sample, perturbed 1-5 px with p = 0.5) and the initial hitting and target points, as every method is told them |
+| `forge_plan_only` | the same System 2, System 1 conditioned on the plan X^_{t+1:t+8} alone (`--policy.condition_current_keypoints=false --policy.condition_initial_points=false`): the condition before config version 2 |
 | `fm` | `--policy.variant=fm`: System 1's network end to end, conditioned on the initial hitting and target points |
-| `dp` | LeRobot's own `diffusion`, CPU-sized: no history, ResNet18 from scratch with group norm, U-Net (128, 256, 512), horizon 16 / 8 actions, DDIM 10 steps (the `cpu` entry of `DP_FLAGS` in `lerobot_policy_forge/benchmark.py`) |
+| `dp` | LeRobot's own `diffusion`, CPU-sized: no history, ResNet18 from scratch with group norm, U-Net (128, 256, 512), horizon 16 / 8 actions, DDIM 10 steps, the initial points normalised MIN_MAX as the state (an `ENV` entry: LeRobot's diffusion has none and would feed raw pixels; the `cpu` entry of `DP_FLAGS` in `lerobot_policy_forge/benchmark.py`) |
 | `atm` | ATM-style (`--policy.variant=atm`): a track predictor (run `stage1_atm`) trained on the same action-free data to predict the future tracks of the 5 tool points only, from the image and those points; System 1 conditioned on the predicted tracks and the initial hitting and target points |
 | `fm_affordance` | `fm` plus the tool's affordance image (side view, hitting region red, grasp green; `python -m forge_datasets.affordance`) through its own image encoder, a time-invariant condition (Appx. A) |
-| `fm_keypoints` | System 1 conditioned on pre-extracted keypoint trajectories (`--policy.variant=gt_keypoints`): in training the demonstration's own future keypoints, in evaluation those of an MPPI demonstration planned from the same test seed, indexed by time (`--env.oracle_keypoints=true`) |
+| `fm_keypoints` | System 1 conditioned on pre-extracted keypoint trajectories (`--policy.variant=gt_keypoints`), with x_t and the initial points as `forge`: in training the demonstration's own future keypoints, perturbed as FORGE's plans are; in evaluation those of an MPPI demonstration planned from the same test seed, from the place along it nearest the current keypoints (`--env.oracle_keypoints=true`: a policy that lags is told the future of the state it is in, not of elapsed time) |
 | `forge_1to6`, `forge_6to1` | FORGE with System 1 on the hammer only (tested on the other 6) or on all but the book (tested on the book); the same System 2 (`stage1`) |
 | `forge_tracked` | the FORGE row's checkpoint (the main table's FORGE run, trained at the table's budget) evaluated with `--env.keypoint_source=tracked`: keypoints from the online tracker a robot runs (docs/deploy.md: `OnlineKeypoints` with the converter's default tracker), only the first frame's hitting and target points from the simulator |
 
@@ -63,14 +73,18 @@ the hitting or the target point. It keeps what the paper's comparison tests: key
 carry no functional meaning, against FORGE's hitting and target points. Its System 1 is told the
 initial hitting and target points as every baseline is.
 
-**Departures from the paper.** The CPU preset (`--preset cpu`: history 1, a small conv encoder,
-4M parameters) and a budget of a few thousand steps instead of 240k + 120k at ResNet18 width, so
-the absolute rates are not the paper's. The affordance images are drawn from the tools' geometry,
+**Departures from the paper.** The CPU preset (`--preset cpu`: a small conv encoder, 4M
+parameters, the paper's history 8 of state and keypoints; DP without history, since its history
+is images that LeRobot decodes and DP encodes one by one) and a budget of a few thousand steps
+instead of 240k + 120k at ResNet18 width, so the absolute rates are not the paper's. The affordance images are drawn from the tools' geometry,
 not hand-annotated photographs, and show the whole strikable boundary (each episode's designated
 point is the `environment_state` every method gets). Human video prompts cannot be reproduced (no
 human videos). The oracle keypoints of `fm_keypoints` are an MPPI demonstration's from the test
-seed (the paper's "pre-extracted" trajectories); a policy that drifts from it keeps being told it.
-Stage 2 reuses each frame's System 2 plan `--policy.plan_cache_reuse` (3) times (docs/policy.md).
+seed (the paper's "pre-extracted" trajectories); a policy that drifts from it keeps being told it
+(from the nearest place along it). System 2 flows displacements from x_t, (X - x_t) / sigma
+(sigma from the training data), rather than absolute keypoints: the same Eq. 2 in shifted, scaled
+coordinates (docs/policy.md). Stage 2 samples a fresh plan at every visit of a frame, as the
+paper does; System 2's frozen condition of a frame is computed once (nothing in the math changes).
 Both FORGE's and LeRobot's diffusion schedulers warm the learning rate up linearly over 500 steps:
 with `--steps 500` every method trains its whole run in warm-up (the same for all, but far from
 converged), so a run at that budget compares methods early in training, not trained policies.
@@ -88,6 +102,18 @@ def write_report(results_dir: Path, docs: Path, figure: Path) -> None:
         if f.exists():
             tables[name] = json.loads(f.read_text())
     parts = [INTRO]
+    planner = Path(results_dir) / "benchmark_planner.json"
+    if planner.exists():
+        from .planner_report import planner_markdown
+
+        p = json.loads(planner.read_text())
+        b = p["budget"]
+        parts.append("## System 2: does it plan? (held-out episodes)\n")
+        parts.append(PLANNER_INTRO)
+        parts.append(f"`forge-benchmark --table planner`, {p['preset']} preset, stage 1 {b['stage1_steps']} steps x batch "
+                     f"{b['batch_size']}.\n")
+        parts.append(planner_markdown(p) + "\n")
+        parts.append("![System 2's plan error against training step](figures/planner.png)\n")
     for name in TABLES:
         parts.append(f"## {TITLES[name]}\n")
         t = tables.get(name)
@@ -99,8 +125,10 @@ def write_report(results_dir: Path, docs: Path, figure: Path) -> None:
             parts.append(f"Dataset: `{d['repo_id']}`, {d['episodes']} MPPI demonstrations ({d['episodes_per_tool_setting']} "
                          f"per tool x setting, {d['frames']} frames), stage 2 and the baselines on the "
                          f"{d['seen_episodes']} of the seen tools.\n")
+        s1 = t["budget"].get("stage1_steps")
         parts.append(f"`forge-benchmark --table {name}`, {t['preset']} preset, {t['budget']['steps']} steps x batch "
-                     f"{t['budget']['batch_size']} per run, {t['episodes_per_setting']} rollouts per tool x setting "
+                     f"{t['budget']['batch_size']} per run" + (f" (System 2: {s1} steps)" if s1 else "") + ", "
+                     f"{t['episodes_per_setting']} rollouts per tool x setting "
                      f"from seed {t['eval_seed']}; success rates, overall with its 95 % Wilson interval; `paper` is "
                      f"the paper's average.\n")
         parts.append(table_markdown(t) + "\n")

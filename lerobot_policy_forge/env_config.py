@@ -46,13 +46,25 @@ class FlatKeypoints(gym.ObservationWrapper):
         return {**observation, "keypoints": observation["keypoints"].reshape(-1)}
 
 
+def nearest_progress(track: np.ndarray, current: np.ndarray, previous: int = -1, tol_px: float = 0.25) -> int:
+    """The frame j of a keypoint track (T, 7, 2) nearest the current keypoints (7, 2): the smallest mean
+    distance of the moving points (all but the target, index 1). Frames within tol_px of the best (a
+    tool at rest) are ties, broken toward previous + 1, the next place after the last one."""
+    moving = [i for i in range(track.shape[1]) if i != 1]
+    d = np.linalg.norm(track[:, moving] - current[None, moving], axis=-1).mean(-1)
+    ties = np.flatnonzero(d <= d.min() + tol_px)
+    return int(ties[np.argmin(np.abs(ties - (previous + 1)))])
+
+
 class OracleKeypoints(gym.Wrapper):
     """Adds `keypoints_future` (H * 7 * 2,), the paper's pre-extracted keypoint trajectories (Tab. 2): at
     every seeded reset an MPPI demonstration is planned from the same seed in a camera-off copy of the
-    env (forge-build-sim's planner and settings), and step t is told that demonstration's keypoints at
-    t+1 .. t+H (its last frame repeated past its end), whatever the policy does. An oracle for the
-    representation ablation, not a deployable input. An unseeded reset (a vector env's autoreset,
-    whose episode lerobot-eval discards) gets no plan: the current keypoints, repeated."""
+    env (forge-build-sim's planner and settings). Each step is told that demonstration's keypoints
+    after the place j along it nearest the current keypoints (j+1 .. j+H, its last frame repeated past
+    its end; `progress`): indexed by where the policy is, not by elapsed time, so a policy that lags
+    is told the future of the state it is in. An oracle for the representation ablation, not a
+    deployable input. An unseeded reset (a vector env's autoreset, whose episode lerobot-eval
+    discards) gets no plan: the current keypoints, repeated."""
 
     def __init__(self, env: gym.Env, horizon: int = 8):
         super().__init__(env)
@@ -61,7 +73,8 @@ class OracleKeypoints(gym.Wrapper):
         spaces["keypoints_future"] = gym.spaces.Box(-np.inf, np.inf, shape=(horizon * N_KEYPOINTS * 2,), dtype=np.float32)
         self.observation_space = gym.spaces.Dict(spaces)
         self._track: np.ndarray | None = None  # (T + 1, 7, 2) the demonstration's keypoints, pixels
-        self._t = 0
+        self._t = 0  # steps since the reset
+        self._j = -1  # the place along the demonstration the policy is at (nearest_progress)
 
     def _plan(self, seed: int) -> np.ndarray:
         from forge_datasets.mppi import plan_episode
@@ -82,7 +95,8 @@ class OracleKeypoints(gym.Wrapper):
         if self._track is None:
             future = np.repeat(np.asarray(obs["keypoints"], np.float32).reshape(1, -1), self.horizon, axis=0)
         else:
-            idx = np.minimum(self._t + 1 + np.arange(self.horizon), len(self._track) - 1)
+            self._j = nearest_progress(self._track, np.asarray(obs["keypoints"], np.float32).reshape(-1, 2), self._j)
+            idx = np.minimum(self._j + 1 + np.arange(self.horizon), len(self._track) - 1)
             future = self._track[idx].reshape(self.horizon, -1)
         return {**obs, "keypoints_future": future.reshape(-1)}
 
@@ -93,7 +107,7 @@ class OracleKeypoints(gym.Wrapper):
                              f"{chosen} would give the policy another episode's keypoints")
         obs, info = self.env.reset(seed=seed, options=options)
         self._track = self._plan(seed) if seed is not None else None
-        self._t = 0
+        self._t, self._j = 0, -1  # before the first place: the reset frame is the tie-break's choice
         return self._with_future(obs), info
 
     def step(self, action):

@@ -43,6 +43,16 @@ def two_tools(tmp_path_factory):
     return root
 
 
+@pytest.fixture(scope="module")
+def held_out(tmp_path_factory):
+    """A held-out build for the planner metric: the same tools, seeds from --seed-offset 50000 on."""
+    root = tmp_path_factory.mktemp("bench_eval") / "toolhit_eval"
+    subprocess.run([str(BIN / "forge-build-sim"), "--tools", "hammer,book", "--settings", "1", "--episodes", "1",
+                    "--root", str(root), "--repo-id", "local/bench_eval", "--image-size", "32", "--seed-offset", "50000"],
+                   check=True, capture_output=True, timeout=600)
+    return root
+
+
 def bench(root, out, *extra, timeout=1800):
     cmd = [str(BIN / "forge-benchmark"), "--dataset", str(root), "--out", str(out / "work"), "--steps", "2",
            "--batch-size", "4", "--episodes-per-setting", "1", "--eval-settings", "1", "--save-freq", "1",
@@ -53,13 +63,13 @@ def bench(root, out, *extra, timeout=1800):
 
 
 @pytest.mark.slow
-def test_every_method_trains_and_evaluates_then_a_rerun_only_prints(two_tools, tmp_path):
-    proc = bench(two_tools, tmp_path, "--table", "all")
+def test_every_method_trains_and_evaluates_then_a_rerun_only_prints(two_tools, held_out, tmp_path):
+    proc = bench(two_tools, tmp_path, "--table", "all", "--planner-dataset", str(held_out))
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     for table, names in TABLES.items():
         t = json.loads((tmp_path / "results" / f"benchmark_{table}.json").read_text())
         assert set(t["methods"]) == set(names) and not t["missing"]
-        assert t["budget"] == {**t["budget"], "steps": 2, "batch_size": 4}
+        assert t["budget"] == {**t["budget"], "steps": 2, "stage1_steps": 4, "batch_size": 4}
         for m in t["methods"].values():
             assert all(c["n"] == 1 and c["setting"] == 1 for c in m["results"])
             assert m["overall"]["n"] == len(m["results"]) and len(m["overall"]["ci95"]) == 2
@@ -72,10 +82,21 @@ def test_every_method_trains_and_evaluates_then_a_rerun_only_prints(two_tools, t
     assert "--env.oracle_keypoints=true" in (work / "logs" / "eval_fm_keypoints_oracle_book.log").read_text()
     dp = json.loads((work / "runs" / "dp" / "checkpoints" / "last" / "pretrained_model" / "config.json").read_text())
     assert dp["type"] == "diffusion" and set(dp["input_features"]) >= {"observation.state", "observation.environment_state"}
+    assert dp["normalization_mapping"]["ENV"] == "MIN_MAX"
+    # System 2 trains twice the action policies' steps; the planner metric measured each of its checkpoints
+    assert json.loads((work / "runs" / "stage1" / "checkpoints" / "last" / "training_state" / "training_step.json")
+                      .read_text())["step"] == 4
+    planner = json.loads((tmp_path / "results" / "benchmark_planner.json").read_text())
+    assert [c["step"] for c in planner["curve"]] == [1, 2, 3, 4]
+    last = planner["curve"][-1]
+    assert set(last) >= {"one_sample", "mean_of_n", "copy", "constant_velocity"}
+    assert set(last["copy"]) == {"hammer", "book", "seen", "unseen", "all"}
+    assert planner["planner_dataset"]["seed_offset"] == 50000 and (tmp_path / "planner.png").stat().st_size > 1000
     page = (tmp_path / "benchmark.md").read_text()
     assert "Table 1" in page and "human video prompts" in page and (tmp_path / "benchmark.png").stat().st_size > 1000
+    assert "Does it plan?" in page
     before = {p: p.stat().st_mtime for p in work.rglob("model.safetensors")}
-    again = bench(two_tools, tmp_path, "--table", "all")
+    again = bench(two_tools, tmp_path, "--table", "all", "--planner-dataset", str(held_out))
     assert again.returncode == 0, again.stderr[-3000:]
     assert "training" not in again.stdout and "evaluated" not in again.stdout
     assert before == {p: p.stat().st_mtime for p in work.rglob("model.safetensors")}
@@ -105,11 +126,45 @@ def test_a_killed_benchmark_resumes_from_its_checkpoint(two_tools, tmp_path):
     assert json.loads((tmp_path / "results" / "benchmark_main.json").read_text())["methods"]["fm"]["overall"]["n"] == 3
 
 
+def test_dp_normalises_the_initial_points():
+    """LeRobot's diffusion has no normalisation entry for observation.environment_state (FeatureType ENV): DP_FLAGS
+    gives it MIN_MAX, so DP sees the initial hitting and target points in [-1, 1], not as 0..image-side pixels."""
+    import draccus
+    import torch
+    from lerobot.configs.types import FeatureType, PolicyFeature
+    from lerobot.policies.diffusion.configuration_diffusion import DiffusionConfig
+    from lerobot.policies.factory import make_pre_post_processors
+
+    from lerobot_policy_forge.benchmark import DP_FLAGS
+
+    for preset, flags in DP_FLAGS.items():
+        own = [f.replace("--policy.", "--", 1) for f in flags if not f.startswith("--policy.type")]
+        cfg = draccus.parse(DiffusionConfig, args=[*own, "--device=cpu"])
+        cfg.input_features = {"observation.images.agentview": PolicyFeature(FeatureType.VISUAL, (3, 32, 32)),
+                              "observation.state": PolicyFeature(FeatureType.STATE, (23,)),
+                              "observation.environment_state": PolicyFeature(FeatureType.ENV, (4,))}
+        cfg.output_features = {"action": PolicyFeature(FeatureType.ACTION, (7,))}
+        stats = {"observation.environment_state": {"min": torch.zeros(4), "max": torch.full((4,), 32.0),
+                                                   "mean": torch.full((4,), 16.0), "std": torch.full((4,), 8.0)},
+                 "observation.state": {"min": -torch.ones(23), "max": torch.ones(23), "mean": torch.zeros(23),
+                                       "std": torch.ones(23)},
+                 "action": {"min": -torch.ones(7), "max": torch.ones(7), "mean": torch.zeros(7), "std": torch.ones(7)},
+                 "observation.images.agentview": {"mean": torch.zeros(3, 1, 1), "std": torch.ones(3, 1, 1),
+                                                  "min": torch.zeros(3, 1, 1), "max": torch.ones(3, 1, 1)}}
+        pre, _ = make_pre_post_processors(cfg, dataset_stats=stats)
+        out = pre({"observation.images.agentview": torch.rand(3, 32, 32), "observation.state": torch.zeros(23),
+                   "observation.environment_state": torch.tensor([0.0, 8.0, 16.0, 32.0]), "task": ""})
+        assert torch.allclose(out["observation.environment_state"], torch.tensor([[-1.0, -0.5, 0.0, 1.0]])), preset
+
+
 def test_bad_flags_are_one_line_errors(tmp_path):
     for extra, message in [(["--methods", "spoon"], "not in --table main"),
                            (["--methods", "fm,fm"], "names a method twice"),
                            (["--steps", "0"], "--steps must be >= 1"),
-                           (["--eval-settings", "4"], "--eval-settings: choose from")]:
+                           (["--eval-settings", "4"], "--eval-settings: choose from"),
+                           (["--table", "planner"], "--table planner needs --planner-dataset"),
+                           (["--table", "planner", "--planner-dataset", str(tmp_path / "none")], "is not a LeRobotDataset"),
+                           (["--stage1-steps", "0"], "--stage1-steps must be >= 1")]:
         proc = subprocess.run([str(BIN / "forge-benchmark"), "--dataset", str(tmp_path), "--out", str(tmp_path / "o"),
                                *extra], capture_output=True, text=True, timeout=120)
         assert proc.returncode != 0 and message in proc.stderr.strip().splitlines()[-1], proc.stderr
@@ -129,8 +184,9 @@ def test_variants_refuse_missing_inputs_with_one_line_errors():
 
 
 def test_oracle_keypoints_are_the_same_seeds_mppi_demonstration():
-    """--env.oracle_keypoints: step t is told the keypoints at t+1..t+8 of an MPPI demonstration planned
-    from the episode's seed; replaying that demonstration's actions reaches exactly those keypoints."""
+    """--env.oracle_keypoints: each step is told the keypoints after its place along an MPPI demonstration planned
+    from the episode's seed; replaying that demonstration's actions reaches exactly those keypoints, and a
+    policy that holds still is told the future of where it is."""
     from forge_datasets.mppi import plan_episode
     from gym_toolhit import ToolHitEnv
     from lerobot_policy_forge.env_config import make_toolhit
@@ -147,6 +203,20 @@ def test_oracle_keypoints_are_the_same_seeds_mppi_demonstration():
         current.append(obs["keypoints"])
     for t in range(len(current) - 1):
         assert np.allclose(futures[t][0], current[t + 1], atol=1e-4)
+    # a policy that lags (here: holds still) is told the future of the place it is at, not of elapsed time
+    from lerobot_policy_forge.env_config import nearest_progress
+
+    track = np.asarray(current + [obs["keypoints"]]).reshape(-1, 7, 2)  # the demonstration's first frames
+    obs, _ = env.reset(seed=1234)
+    hold = np.zeros(7, dtype=np.float32)
+    hold[6] = rec["actions"][0][6]  # keep the grip
+    for _ in range(10):
+        obs, *_ = env.step(hold)
+    j = nearest_progress(track, obs["keypoints"].reshape(7, 2))
+    told = obs["keypoints_future"].reshape(8, 14)
+    assert j <= 2, j
+    assert np.allclose(told[0], track[j + 1].reshape(-1), atol=1e-4)
+    assert np.abs(told[0] - track[11].reshape(-1)).max() > 1.0  # what indexing by time would have told it
     unseeded, _ = env.reset(options={"lerobot_new_rollout": True})  # LeRobot's own options pass
     assert np.allclose(unseeded["keypoints_future"].reshape(8, 14), unseeded["keypoints"][None])
     with pytest.raises(ValueError, match=r"from the seed alone; reset options \['hit_index'\]"):
