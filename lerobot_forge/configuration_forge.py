@@ -10,13 +10,14 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from lerobot.configs.policies import PreTrainedConfig
-from lerobot.configs.types import NormalizationMode
+from lerobot.configs.types import FeatureType, NormalizationMode, PolicyFeature
 from lerobot.optim.optimizers import AdamWConfig
 from lerobot.optim.schedulers import CosineDecayWithWarmupSchedulerConfig
 
 OBS_KEYPOINTS = "observation.keypoints"
 OBS_ENV_STATE = "observation.environment_state"  # [hit_x, hit_y, target_x, target_y], first frame, pixels
 OBS_KEYPOINTS_FUTURE = "observation.keypoints_future"
+OBS_KEYPOINTS_VISIBLE = "observation.keypoints_visible"
 KEYPOINTS_FUTURE_IS_PAD = "keypoints_future_is_pad"
 STAGES = ("keypoints", "actions")
 VARIANTS = ("forge", "fm", "gt_keypoints", "atm", "fm_affordance")
@@ -55,11 +56,12 @@ class ForgeConfig(PreTrainedConfig):
     keypoint_motion_scale: float | None = None
     # System 1's keypoint condition starts at the current step, [x_t, X^_{t+1:t+H}] (Eq. 5's X_{t:t+H}),
     # instead of the plan X^_{t+1:t+H} alone (variants forge, atm, gt_keypoints); with displacement
-    # coordinates the plan enters as its motion from x_t, (X^ - x_t) / keypoint_motion_scale
-    condition_current_keypoints: bool = True
+    # coordinates the plan enters as its motion from x_t, (X^ - x_t) / keypoint_motion_scale. Off by
+    # default, with condition_initial_points: the plan alone scored higher on unseen tools (docs/policy.md)
+    condition_current_keypoints: bool = False
     # forge and gt_keypoints: System 1 is also told the initial hitting and target points
     # (observation.environment_state), as every baseline is (Sec. 4.1); atm always is
-    condition_initial_points: bool = True
+    condition_initial_points: bool = False
     # what a checkpoint's config.json was written by: 2 added keypoint_coords and condition_initial_points;
     # a config.json without it (version 1) is read with the old defaults (absolute, plan only, no initial points)
     config_version: int = CONFIG_VERSION
@@ -166,6 +168,15 @@ class ForgeConfig(PreTrainedConfig):
         )
 
     def validate_features(self) -> None:
+        # The keypoint features are pixels the model scales itself (by the image size). LeRobot types every
+        # non-image observation STATE, and lerobot-train, when it starts from a checkpoint (--resume, or a
+        # pretrained policy), rebuilds the normaliser over every input feature: a STATE-typed keypoint
+        # would then be standardised and read as pixels. Typed ENV (no entry in normalization_mapping)
+        # they stay pixels whichever way the normaliser is built.
+        for key in (OBS_KEYPOINTS, OBS_KEYPOINTS_FUTURE, OBS_KEYPOINTS_VISIBLE):
+            ft = self.input_features.get(key)
+            if ft is not None and ft.type is FeatureType.STATE:
+                self.input_features[key] = PolicyFeature(FeatureType.ENV, ft.shape)
         if not self.image_features:
             raise ValueError("forge needs a camera image among the inputs (observation.images.*)")
         kp = self.input_features.get(OBS_KEYPOINTS)

@@ -259,8 +259,10 @@ class System2ConditionCache:
 
     @staticmethod
     def _checksum(image: Tensor) -> Tensor:
-        w = torch.linspace(1.0, 2.0, image[0].numel(), device=image.device, dtype=torch.float64)
-        return (image.flatten(1).double() * w).sum(1)
+        """A weighted sum of every 31st value of each image: any augmentation (crop, colour, noise) moves it."""
+        x = image.flatten(1)[:, ::31].double()
+        w = torch.linspace(1.0, 2.0, x.shape[1], device=image.device, dtype=torch.float64)
+        return x @ w
 
     @torch.no_grad()
     def get(self, index: Tensor, image: Tensor, kp_hist: Tensor, condition) -> Tensor:

@@ -2,7 +2,7 @@
 
     forge-benchmark --dataset data/toolhit --out outputs/benchmark --table all --steps 1500
 
-  main            Tab. 1, 4-to-3: forge, forge_plan_only (System 1 told the plan alone), fm, dp, atm
+  main            Tab. 1, 4-to-3: forge, forge_full (System 1 also told x_t and the initial points), fm, dp, atm
   planner         System 2's plans against copying x_t and constant velocity, on held-out episodes
                   (--planner-dataset), at every checkpoint of the stage-1 run (planner_metric.py)
   representation  Tab. 2: fm, fm_affordance (+ affordance image), fm_keypoints (+ oracle keypoint trajectories)
@@ -45,14 +45,14 @@ SEEN = ["hammer", "tobject", "pickaxe", "mustard"]
 UNSEEN = ["scoop", "shoe", "book"]
 SETTINGS = [1, 2, 3]
 TABLES = {
-    "main": ["forge", "forge_plan_only", "fm", "dp", "atm"],
+    "main": ["forge", "forge_full", "fm", "dp", "atm"],
     "representation": ["fm", "fm_affordance", "fm_keypoints"],
     "diversity": ["forge_1to6", "forge_4to3", "forge_6to1"],
     # not in the paper: the main table's FORGE checkpoint told keypoints from the online tracker a robot runs
     "tracking": ["forge", "forge_tracked"],
 }
 LABELS = {
-    "forge": "FORGE", "forge_plan_only": "FORGE, System 1 on the plan alone", "forge_xt": "FORGE, System 1 on [x_t, plan]",
+    "forge": "FORGE", "forge_full": "FORGE, System 1 also told x_t and the initial points",
     "fm": "FM", "dp": "DP (LeRobot diffusion)",
     "atm": "ATM-style", "fm_affordance": "FM + affordance image", "fm_keypoints": "FM + keypoint trajectories (oracle)",
     "forge_1to6": "FORGE (1-to-6)", "forge_4to3": "FORGE (4-to-3)", "forge_6to1": "FORGE (6-to-1)",
@@ -96,8 +96,10 @@ DP_FLAGS = {
 }
 
 
-# System 1 on the plan X^_{t+1:t+H} alone: neither x_t nor the initial hitting and target points
+# System 1's keypoint condition, spelled out so that a change of the policy's defaults never changes a
+# benchmark run: the plan X^_{t+1:t+H} alone (forge's default), or [x_t, plan] and the initial points
 PLAN_ONLY = ["--policy.condition_current_keypoints=false", "--policy.condition_initial_points=false"]
+FULL_CONDITION = ["--policy.condition_current_keypoints=true", "--policy.condition_initial_points=true"]
 
 
 class BenchmarkError(RuntimeError):
@@ -126,7 +128,7 @@ def methods(out: Path) -> dict[str, Method]:
     others = [t for t in TOOLS if t != "hammer"]
     return {
         "forge": Method("forge", "forge", UNSEEN),
-        "forge_plan_only": Method("forge_plan_only", "forge_plan_only", UNSEEN),
+        "forge_full": Method("forge_full", "forge_full", UNSEEN),
         "fm": Method("fm", "fm", UNSEEN), "dp": Method("dp", "dp", UNSEEN), "atm": Method("atm", "atm", UNSEEN),
         "fm_affordance": Method("fm_affordance", "fm_affordance", UNSEEN),
         "fm_keypoints": Method("fm_keypoints", "fm_keypoints", UNSEEN, ["--env.oracle_keypoints=true"]),
@@ -152,14 +154,15 @@ def runs(out: Path, preset: str) -> dict[str, Run]:
     return {
         "stage1": Run("stage1", "full", forge("keypoints")),
         "stage1_atm": Run("stage1_atm", "full", [*forge("keypoints"), "--policy.variant=atm"]),
-        "forge": Run("forge", "seen", [*s2, stage1("stage1")], ["stage1"]),
-        "forge_plan_only": Run("forge_plan_only", "seen", [*s2, stage1("stage1"), *PLAN_ONLY], ["stage1"]),
+        "forge": Run("forge", "seen", [*s2, stage1("stage1"), *PLAN_ONLY], ["stage1"]),
+        "forge_full": Run("forge_full", "seen", [*s2, stage1("stage1"), *FULL_CONDITION], ["stage1"]),
         "fm": Run("fm", "seen", [*s2, "--policy.variant=fm"]),
         "dp": Run("dp", "seen", DP_FLAGS[preset]),
         "atm": Run("atm", "seen", [*s2, "--policy.variant=atm", stage1("stage1_atm")], ["stage1_atm"]),
         "fm_affordance": Run("fm_affordance", "seen", [*s2, "--policy.variant=fm_affordance",
                                                        f"--policy.affordance_dir={out / 'affordance'}"]),
-        "fm_keypoints": Run("fm_keypoints", "seen", [*s2, "--policy.variant=gt_keypoints"]),
+        # FM's inputs (the initial points) and x_t, plus the oracle trajectory
+        "fm_keypoints": Run("fm_keypoints", "seen", [*s2, "--policy.variant=gt_keypoints", *FULL_CONDITION]),
         "forge_1to6": Run("forge_1to6", "hammer", [*s2, stage1("stage1")], ["stage1"]),
         "forge_6to1": Run("forge_6to1", "all_but_book", [*s2, stage1("stage1")], ["stage1"]),
     }
@@ -372,20 +375,22 @@ def hypotheses(table: str, m: dict) -> dict:
 
     def have(*names):
         return all(n in m for n in names)
-    if table == "main" and have("forge", "fm", "dp"):
-        tests = [compare(m["forge"], m["fm"]), compare(m["forge"], m["dp"])]
+    if table == "main" and have("forge", "fm"):  # judged on FM alone until DP has run (said in the claim)
+        tests = {"forge>fm": compare(m["forge"], m["fm"])}
+        if have("dp"):
+            tests["forge>dp"] = compare(m["forge"], m["dp"])
         out["H1"] = {"claim": "functional generalization needs an intermediate representation: FORGE beats the "
-                              "end-to-end FM and DP on unseen tools", "tests": {"forge>fm": tests[0], "forge>dp": tests[1]},
-                     "verdict": verdict(tests)}
+                              "end-to-end FM and DP on unseen tools" + ("" if have("dp") else " (DP not run yet: FM only)"),
+                     "tests": tests, "verdict": verdict(list(tests.values())) + ("" if have("dp") else " against FM")}
     if table == "main" and have("forge", "atm"):
         t = compare(m["forge"], m["atm"])
         out["H3"] = {"claim": "keypoint trajectories must be function-aware: FORGE beats the ATM-style generic tracks",
                      "tests": {"forge>atm": t}, "verdict": verdict([t])}
-    if table == "main" and have("forge", "forge_plan_only"):
-        t = compare(m["forge"], m["forge_plan_only"])
-        out["full_condition"] = {"claim": "System 1 on [x_t, plan] and the initial points (the default) beats the "
-                                          "plan alone (not a paper hypothesis: decides the default)",
-                                 "tests": {"forge>forge_plan_only": t}, "verdict": verdict([t])}
+    if table == "main" and have("forge", "forge_full"):
+        t = compare(m["forge_full"], m["forge"])
+        out["full_condition"] = {"claim": "System 1 also told x_t and the initial points beats System 1 on the plan "
+                                          "alone (not a paper hypothesis: decides the default)",
+                                 "tests": {"forge_full>forge": t}, "verdict": verdict([t])}
     if table == "representation" and have("fm", "fm_affordance", "fm_keypoints"):
         tests = [compare(m["fm_keypoints"], m["fm_affordance"]), compare(m["fm_keypoints"], m["fm"])]
         out["H2"] = {"claim": "keypoint trajectories are the best condition: FM + keypoints beats FM + affordance "
@@ -429,7 +434,9 @@ def build_table(table: str, names: list[str], args, evaluated: dict[str, dict]) 
     dataset = {"root": str(args.dataset), "repo_id": args.repo_id, "episodes": info["total_episodes"],
                "frames": info["total_frames"], "seen_episodes": seen["total_episodes"],
                "episodes_per_tool_setting": per_group[0] if len(per_group) == 1 else per_group}
-    return {"table": table, "preset": args.preset, "dataset": dataset,
+    from lerobot_forge.configuration_forge import CONFIG_VERSION
+
+    return {"table": table, "preset": args.preset, "config_version": CONFIG_VERSION, "dataset": dataset,
             "budget": budget(args),
             "episodes_per_setting": args.episodes_per_setting, "eval_seed": args.eval_seed,
             "methods": ms, "missing": [n for n in names if n not in ms], "paper": PAPER[table],
@@ -587,13 +594,15 @@ def main(argv: list[str] | None = None) -> None:
             if path.exists() and set(names) != set(TABLES[table]):  # a subset of rows: keep the others
                 old = json.loads(path.read_text())
                 ob = old.get("budget", {})
-                same = (ob.get("steps"), ob.get("stage1_steps"), old.get("preset")) == (args.steps, args.stage1_steps,
-                                                                                       args.preset)
+                same = (ob.get("steps"), ob.get("stage1_steps"), old.get("preset"), old.get("config_version")) == \
+                    (args.steps, args.stage1_steps, args.preset, t["config_version"])
                 if same:
                     t["methods"] = {**{k: v for k, v in old["methods"].items() if k not in t["methods"]},
                                     **t["methods"]}
-                    t["missing"] = [n for n in TABLES[table] if n not in t["methods"]]
-                    t["hypotheses"] = hypotheses(table, t["methods"])
+                    t["training"] = {**old.get("training", {}), **t["training"]}
+            t["methods"] = {n: t["methods"][n] for n in TABLES[table] if n in t["methods"]}  # the table's order
+            t["missing"] = [n for n in TABLES[table] if n not in t["methods"]]
+            t["hypotheses"] = hypotheses(table, t["methods"])
             path.write_text(json.dumps(t, indent=1))
             print_table(t)
             print(f"wrote {path}")

@@ -22,10 +22,12 @@ PLANNER_INTRO = """How good are the plans FORGE acts on? `forge-benchmark --tabl
 measures System 2 (run `stage1`) at every checkpoint it saved, on held-out episodes of all 7 tools
 x 3 settings (`forge-build-sim --seed-offset 50000`: seeds no training build holds): the pixel error
 of its plans against the recorded keypoints over t+1..t+8 (ADE), at t+8 (FDE) and of the hitting
-point alone, for one sample and for the mean of the samples, against copying x_t (standing still)
-and constant velocity from the history (x_{t-1} -> x_t, continued). Seen: hammer, tobject, pickaxe,
+point alone, for one sample and for the mean of the samples, against copying x_t (standing still),
+constant velocity from the history (x_{t-1} -> x_t, continued) and a linear least-squares fit of
+the next 8 displacements on the history's displacements (fitted on the training build: how much of
+the future the keypoint history alone predicts, with no image). Seen: hammer, tobject, pickaxe,
 mustard; unseen: scoop, shoe, book (System 2 trains on all 7 tools' action-free data, as the paper's
-stage 1; the episodes here are new).
+stage 1; the episodes here are new). The paper's System 2 is judged by one sample (FORGE acts on one).
 """
 
 INTRO = """# Benchmark: the paper's three tables on ToolHit
@@ -42,8 +44,10 @@ paper's Tables 1-3 on ToolHit-v0 (strict scoring, docs/env.md), then writes
 Every run has its own LeRobot `output_dir` under `--out/runs/`; a finished run is skipped, a killed
 one continues with `--resume=true` from its last checkpoint (`--save-freq`, 250 steps: a few
 minutes), a killed evaluation is redone for that tool only, and rerunning a finished benchmark only
-rewrites the tables. Options: `--table main|representation|diversity|tracking|all`, `--methods` (a subset
-of rows), `--preset cpu|paper`, `--steps`, `--batch-size`, `--episodes-per-setting` (30, as the
+rewrites the tables. Options: `--table main|representation|diversity|tracking|planner|all`, `--methods` (a subset
+of rows), `--preset cpu|paper`, `--steps`, `--stage1-steps` (System 2's, twice `--steps` by default as the
+paper's 240k vs 120k), `--planner-dataset` (held-out episodes for the planner table), `--batch-size`,
+`--episodes-per-setting` (30, as the
 paper), `--eval-seed` (1000; the builder's seeds are >= 100000, so evaluation never replays a
 training episode), `--device`.
 
@@ -55,8 +59,8 @@ all train for the same `--steps` at the same `--batch-size` on the same episodes
 
 | key | what it is |
 |---|---|
-| `forge` | FORGE: System 2 (`--policy.stage=keypoints`, displacement coordinates) on all 7 tools' action-free keypoints (run `stage1`, `--stage1-steps`), frozen; System 1 on the 4 seen tools conditioned on [x_t, X^_{t+1:t+8}] (Eq. 5's X_{t:t+H}: the current keypoints, then a fresh System 2 sample, perturbed 1-5 px with p = 0.5) and the initial hitting and target points, as every method is told them |
-| `forge_plan_only` | the same System 2, System 1 conditioned on the plan X^_{t+1:t+8} alone (`--policy.condition_current_keypoints=false --policy.condition_initial_points=false`): the condition before config version 2 |
+| `forge` | FORGE: System 2 (`--policy.stage=keypoints`, displacement coordinates, history 8) on all 7 tools' action-free keypoints (run `stage1`, `--stage1-steps`), frozen; System 1 on the 4 seen tools conditioned on System 2's plan X^_{t+1:t+8} (a fresh sample at every visit, perturbed 1-5 px with p = 0.5), the policy's default condition |
+| `forge_full` | the same System 2, System 1 also told the current keypoints x_t (the plan then enters as its motion from x_t: Eq. 5's X_{t:t+H}) and the initial hitting and target points that the baselines are told (`--policy.condition_current_keypoints=true --policy.condition_initial_points=true`) |
 | `fm` | `--policy.variant=fm`: System 1's network end to end, conditioned on the initial hitting and target points |
 | `dp` | LeRobot's own `diffusion`, CPU-sized: no history, ResNet18 from scratch with group norm, U-Net (128, 256, 512), horizon 16 / 8 actions, DDIM 10 steps, the initial points normalised MIN_MAX as the state (an `ENV` entry: LeRobot's diffusion has none and would feed raw pixels; the `cpu` entry of `DP_FLAGS` in `lerobot_policy_forge/benchmark.py`) |
 | `atm` | ATM-style (`--policy.variant=atm`): a track predictor (run `stage1_atm`) trained on the same action-free data to predict the future tracks of the 5 tool points only, from the image and those points; System 1 conditioned on the predicted tracks and the initial hitting and target points |
@@ -131,12 +135,20 @@ def write_report(results_dir: Path, docs: Path, figure: Path) -> None:
                      f"{t['episodes_per_setting']} rollouts per tool x setting "
                      f"from seed {t['eval_seed']}; success rates, overall with its 95 % Wilson interval; `paper` is "
                      f"the paper's average.\n")
+        if t.get("config_version") is None:
+            parts.append("*Run with the code before config version 2 (System 2 on absolute keypoints, System 1 on "
+                         "the plan alone, history 1, plans reused 3 times): not comparable with the tables run "
+                         "since; rerun it with this code.*\n")
         parts.append(table_markdown(t) + "\n")
         if t["missing"]:
             parts.append(f"Rows not run yet: {', '.join(LABELS.get(m, m) for m in t['missing'])}.\n")
         for h, v in t["hypotheses"].items():
             tests = "; ".join(f"{k}: {x['a']} vs {x['b']} (p = {x['p_a_gt_b']:.3f})" for k, x in v["tests"].items())
             parts.append(f"- **{h}** ({v['claim']}): **{v['verdict']}**. {tests}.")
+        if name == "main" and "full_condition" in t["hypotheses"]:
+            parts.append("- The `forge` row's condition (the plan alone) became the policy's default on these same "
+                         "rollouts, chosen over `forge_full` (docs/policy.md): a comparison of that row with another "
+                         "is optimistic until it is rerun with other training and evaluation seeds.")
         if t["hypotheses"]:
             parts.append("")
         if t.get("training"):

@@ -10,8 +10,10 @@ a plan is the pixel distance to the recorded X_{t+1:t+H}, over the unpadded step
   fde         at t+H (frames whose t+H is inside the episode)
   hit         the hitting point alone, mean over the H steps
 
-against two plans that need no learning: `copy` (x_t repeated: standing still) and `constant_velocity`
-(x_t + h (x_t - x_{t-1}), the history's last motion). Reported per tool and for the seen and unseen
+against plans that need no network: `copy` (x_t repeated: standing still), `constant_velocity`
+(x_t + h (x_t - x_{t-1}), the history's last motion) and `linear_history` (a least-squares map from
+the history's displacements to the next H, fitted on the training set: how much of the future the
+keypoint history alone predicts). Reported per tool and for the seen and unseen
 tools; `planner_table` runs it for every saved checkpoint of a run (the learning curve).
 """
 
@@ -96,6 +98,37 @@ def baselines(frames: dict, idx: list[int]) -> dict[str, np.ndarray]:
     return {"copy": np.repeat(cur[:, None], h, axis=1), "constant_velocity": cur[:, None] + steps * vel[:, None]}
 
 
+def past_displacements(kp: np.ndarray, episode: np.ndarray, n: int) -> np.ndarray:
+    """(N, n, K, 2): each frame's last n keypoint displacements x_{t-k+1} - x_{t-k}, zero before its episode."""
+    start = np.zeros(len(kp), dtype=np.int64)
+    new = np.r_[True, episode[1:] != episode[:-1]]
+    start[new] = np.flatnonzero(new)
+    start = np.maximum.accumulate(start)
+    rows = np.arange(len(kp))
+    return np.stack([kp[np.maximum(rows - k + 1, start)] - kp[np.maximum(rows - k, start)] for k in range(1, n + 1)], 1)
+
+
+def linear_history_plans(train_root: Path, frames: dict, n: int, idx: list[int]) -> np.ndarray:
+    """A stronger plan that needs no network: least squares from the last n displacements (all points
+    jointly) to X_{t+1:t+H} - x_t, fitted on the training dataset's frames, applied to the held-out ones."""
+    import pyarrow.parquet as pq
+
+    cols = ["observation.keypoints", "observation.keypoints_future", "keypoints_future_is_pad", "episode_index"]
+    tables = [pq.read_table(f, columns=cols) for f in sorted((Path(train_root) / "data").glob("**/*.parquet"))]
+    kp = np.concatenate([np.stack(t.column(cols[0]).to_numpy(zero_copy_only=False)) for t in tables])
+    k = kp.shape[1] // 2
+    kp = kp.reshape(-1, k, 2)[:, idx]
+    fut = np.concatenate([np.stack(t.column(cols[1]).to_numpy(zero_copy_only=False)) for t in tables])
+    fut = fut.reshape(len(kp), -1, k, 2)[:, :, idx]
+    ep = np.concatenate([t.column(cols[3]).to_numpy() for t in tables])
+    x = past_displacements(kp, ep, n).reshape(len(kp), -1)
+    w = np.linalg.lstsq(np.c_[x, np.ones(len(x))], (fut - kp[:, None]).reshape(len(kp), -1), rcond=None)[0]
+    hist = frames["hist"][:, :, idx]  # (N, n_obs, K, 2): the held-out frames' own history, padded at the start
+    disp = [hist[:, -j] - hist[:, -j - 1] for j in range(1, n + 1)]
+    xe = np.stack(disp, 1).reshape(len(hist), -1)
+    return hist[:, -1][:, None] + (np.c_[xe, np.ones(len(xe))] @ w).reshape(len(hist), -1, len(idx), 2)
+
+
 def summarise(per_frame: dict[str, dict[str, np.ndarray]], tools: list[str]) -> dict:
     """{plan: {group: {metric: mean px}}} for each tool, the seen and the unseen tools and all frames."""
     tools_arr = np.asarray(tools)
@@ -110,7 +143,8 @@ def summarise(per_frame: dict[str, dict[str, np.ndarray]], tools: list[str]) -> 
     return out
 
 
-def evaluate_checkpoint(model_dir: Path, frames: dict, samples: int = 8, seed: int = 0) -> dict:
+def evaluate_checkpoint(model_dir: Path, frames: dict, samples: int = 8, seed: int = 0,
+                        extra_plans: dict[str, np.ndarray] | None = None) -> dict:
     """The planner metric of one stage-1 checkpoint (pretrained_model folder) on loaded frames."""
     from lerobot_forge.modeling_forge import ForgePolicy
 
@@ -124,7 +158,7 @@ def evaluate_checkpoint(model_dir: Path, frames: dict, samples: int = 8, seed: i
     plans = sample_plans(policy, frames["images"], hist, samples, seed)
     future, pad = frames["future"][:, :, idx], frames["pad"]
     per_frame = {"one_sample": errors(plans[:, 0], future, pad), "mean_of_n": errors(plans.mean(1), future, pad)}
-    per_frame.update({k: errors(v, future, pad) for k, v in baselines(frames, idx).items()})
+    per_frame.update({k: errors(v, future, pad) for k, v in {**baselines(frames, idx), **(extra_plans or {})}.items()})
     return {"keypoint_coords": policy.config.keypoint_coords, "keypoint_motion_scale": policy.config.keypoint_motion_scale,
             **summarise(per_frame, frames["tool"])}
 
@@ -147,7 +181,8 @@ def verdict(last: dict, ratio: float = 0.7) -> dict:
             "ade_ratio": ade_ratio, "hit_ratio": hit_ratio, "plans": bool(ade_ratio <= ratio and hit_ratio <= ratio)}
 
 
-def planner_curve(run_dir: Path, frames: dict, cache: Path | None = None, samples: int = 8) -> list[dict]:
+def planner_curve(run_dir: Path, frames: dict, cache: Path | None = None, samples: int = 8,
+                  extra_plans: dict[str, np.ndarray] | None = None) -> list[dict]:
     """The planner metric at every saved checkpoint of a stage-1 run, resumable through `cache` (a JSON
     of the steps already measured on the same frames)."""
     from tqdm import tqdm
@@ -157,7 +192,7 @@ def planner_curve(run_dir: Path, frames: dict, cache: Path | None = None, sample
         done = {int(k): v for k, v in json.loads(cache.read_text()).items()}
     todo = [(s, m) for s, m in checkpoints(run_dir) if s not in done]
     for step, model in tqdm(todo, desc=f"planner metric ({run_dir.name})", unit="ckpt", disable=not todo):
-        done[step] = evaluate_checkpoint(model, frames, samples)
+        done[step] = evaluate_checkpoint(model, frames, samples, extra_plans=extra_plans)
         if cache is not None:
             tmp = cache.with_name(cache.name + ".tmp")
             tmp.write_text(json.dumps(done))

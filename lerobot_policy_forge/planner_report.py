@@ -14,10 +14,11 @@ from pathlib import Path
 
 import numpy as np
 
-from .planner_metric import checkpoints, load_frames, planner_curve, verdict
+from .planner_metric import checkpoints, linear_history_plans, load_frames, planner_curve, verdict
 
 PLANS = {"one_sample": "System 2, one sample", "mean_of_n": "System 2, mean of the samples",
-         "copy": "copying x_t (no skill)", "constant_velocity": "constant velocity from the history"}
+         "copy": "copying x_t (no skill)", "constant_velocity": "constant velocity from the history",
+         "linear_history": "linear fit on the history's displacements (training set)"}
 
 
 def _seeds(root: Path) -> set[int]:
@@ -42,10 +43,15 @@ def run_planner(args) -> dict:
     print(f"planner: loading one frame in {args.planner_stride} of {held_out.name} ({info['total_frames']} frames)",
           flush=True)
     frames = load_frames(held_out, f"local/{held_out.name}", args.planner_stride, cfg["n_obs_steps"])
-    sig = hashlib.sha1(f"{held_out}|{info['total_frames']}|{args.planner_stride}|{args.planner_samples}".encode()).hexdigest()[:10]
+    idx = list(range(cfg["num_keypoints"]))  # stage1 is FORGE's System 2: all K points
+    extra = {}
+    if cfg["n_obs_steps"] > 1:  # the history's displacements: n_obs_steps - 1 of them
+        extra["linear_history"] = linear_history_plans(args.dataset, frames, cfg["n_obs_steps"] - 1, idx)
+    sig = hashlib.sha1(f"{held_out}|{info['total_frames']}|{args.planner_stride}|{args.planner_samples}|"
+                       f"{sorted(extra)}".encode()).hexdigest()[:10]
     cache = args.out / "planner" / f"stage1_{sig}.json"
     cache.parent.mkdir(parents=True, exist_ok=True)
-    curve = planner_curve(run_dir, frames, cache, args.planner_samples)
+    curve = planner_curve(run_dir, frames, cache, args.planner_samples, extra)
     curve = [c for c in curve if c["step"] <= args.stage1_steps]
     out = {"table": "planner", "preset": args.preset, "budget": budget(args), "run": "stage1",
            "dataset": {"repo_id": args.repo_id, "episodes": json.loads((args.dataset / "meta" / "info.json").read_text())["total_episodes"]},
@@ -96,7 +102,7 @@ def planner_markdown(t: dict) -> str:
     return "\n".join(lines)
 
 
-def planner_figure(t: dict, out: Path, w: int = 720, h: int = 360) -> Path:
+def planner_figure(t: dict, out: Path, w: int = 800, h: int = 360) -> Path:
     """ADE against training step, seen (dashed) and unseen tools; the no-skill plans as flat lines."""
     import cv2
 
@@ -110,7 +116,7 @@ def planner_figure(t: dict, out: Path, w: int = 720, h: int = 360) -> Path:
             ys = np.array([c[key][group]["ade"] for c in curve])
             series.append((f"{PLANS[key]}, {group}", ys, LINE_COLOURS[i % len(LINE_COLOURS)], dashed))
     img = np.full((h, w, 3), 255, np.uint8)
-    left, right, top, bottom = 50, 250, 30, 40
+    left, right, top, bottom = 50, 290, 30, 40
     xmax = max(steps.max(), 1.0)
     ymax = max(s[1].max() for s in series) * 1.05
     x_of = lambda s: int(left + (w - left - right) * s / xmax)  # noqa: E731

@@ -3,6 +3,7 @@ data, resuming after a kill, the statistics, the oracle keypoints."""
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -89,7 +90,7 @@ def test_every_method_trains_and_evaluates_then_a_rerun_only_prints(two_tools, h
     planner = json.loads((tmp_path / "results" / "benchmark_planner.json").read_text())
     assert [c["step"] for c in planner["curve"]] == [1, 2, 3, 4]
     last = planner["curve"][-1]
-    assert set(last) >= {"one_sample", "mean_of_n", "copy", "constant_velocity"}
+    assert set(last) >= {"one_sample", "mean_of_n", "copy", "constant_velocity", "linear_history"}
     assert set(last["copy"]) == {"hammer", "book", "seen", "unseen", "all"}
     assert planner["planner_dataset"]["seed_offset"] == 50000 and (tmp_path / "planner.png").stat().st_size > 1000
     page = (tmp_path / "benchmark.md").read_text()
@@ -98,7 +99,7 @@ def test_every_method_trains_and_evaluates_then_a_rerun_only_prints(two_tools, h
     before = {p: p.stat().st_mtime for p in work.rglob("model.safetensors")}
     again = bench(two_tools, tmp_path, "--table", "all", "--planner-dataset", str(held_out))
     assert again.returncode == 0, again.stderr[-3000:]
-    assert "training" not in again.stdout and "evaluated" not in again.stdout
+    assert not re.search(r": training \d+ steps", again.stdout) and "evaluated" not in again.stdout
     assert before == {p: p.stat().st_mtime for p in work.rglob("model.safetensors")}
 
 

@@ -223,3 +223,24 @@ def test_the_history_read_by_index_is_lerobots_window(tiny_toolhit):
     assert not torch.equal(state[:, 0], state[:, -1])  # a real history, not the current frame repeated
     with pytest.raises(ValueError, match="disagrees with the batch's own current frame"):
         policy._history(dict(batch, index=batch["index"].flip(0)), "observation.keypoints", 3, training=True)
+
+
+def test_keypoints_stay_pixels_when_lerobot_normalises_every_input():
+    """lerobot-train starting from a checkpoint (--resume) rebuilds the normaliser over every input feature with
+    the policy's normalization_mapping: the keypoint features are typed ENV (no entry), so they stay pixels
+    while the state is standardised. (As STATE they were standardised and read as pixels after a resume.)"""
+    from lerobot.configs.types import FeatureType
+    from lerobot.processor import NormalizerProcessorStep
+
+    policy = make("actions", variant="fm")
+    feats = policy.config.input_features
+    assert feats["observation.keypoints"].type is FeatureType.ENV
+    assert feats["observation.keypoints_future"].type is FeatureType.ENV
+    stats = {k: {"mean": torch.full(f.shape, 10.0), "std": torch.full(f.shape, 2.0)} for k, f in feats.items()
+             if f.type is not FeatureType.VISUAL}
+    norm = NormalizerProcessorStep(features={**feats, **policy.config.output_features},
+                                   norm_map=policy.config.normalization_mapping, stats=stats)
+    kp = torch.rand(1, 7, 2) * 32
+    out = norm({"observation": {"observation.keypoints": kp, "observation.state": torch.full((1, 23), 12.0)}})
+    assert torch.equal(out["observation"]["observation.keypoints"], kp)
+    assert torch.allclose(out["observation"]["observation.state"], torch.ones(1, 23))
