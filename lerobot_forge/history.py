@@ -21,6 +21,14 @@ from torch import Tensor
 MEAN_STD_EPS = 1e-8  # LeRobot's NormalizerProcessorStep eps
 
 
+def episode_starts(episode: np.ndarray) -> np.ndarray:
+    """For frames in dataset order with their episode indices, the row where each frame's episode starts."""
+    start = np.zeros(len(episode), dtype=np.int64)
+    new = np.r_[True, episode[1:] != episode[:-1]]
+    start[new] = np.flatnonzero(new)
+    return np.maximum.accumulate(start)
+
+
 class HistoryTable:
     """keys' values of every frame of a LeRobotDataset, and windows of the last `n_obs` frames by index."""
 
@@ -49,10 +57,7 @@ class HistoryTable:
         # row of each global index, and the row where its episode starts
         self.row_of = torch.full((int(index.max()) + 1,), -1, dtype=torch.long)
         self.row_of[torch.from_numpy(index)] = torch.arange(len(index))
-        start = np.zeros(len(index), dtype=np.int64)
-        new_episode = np.r_[True, episode[1:] != episode[:-1]]
-        start[new_episode] = np.flatnonzero(new_episode)
-        self.start = torch.from_numpy(np.maximum.accumulate(start))
+        self.start = torch.from_numpy(episode_starts(episode))
 
     def window(self, key: str, index: Tensor) -> Tensor:
         """(B, n_obs, ...) the frames index - n_obs + 1 .. index of `key`, clamped at the episode start."""

@@ -26,6 +26,7 @@ import numpy as np
 import torch
 
 from lerobot_forge.configuration_forge import OBS_KEYPOINTS, OBS_KEYPOINTS_FUTURE
+from lerobot_forge.history import episode_starts
 
 from .env_config import UNSEEN_TOOLS
 
@@ -46,9 +47,7 @@ def load_frames(root: Path, repo_id: str, stride: int = 2, n_obs_steps: int = 1)
     pad_all = np.stack(cols["keypoints_future_is_pad"]).astype(bool).reshape(len(ds), -1)
     ep = np.asarray(cols["episode_index"]).reshape(-1)
     tool = np.asarray(cols["tool_index"]).reshape(-1)
-    start = np.zeros(len(ds), dtype=np.int64)  # index of each frame's episode start
-    for i in range(1, len(ds)):
-        start[i] = start[i - 1] if ep[i] == ep[i - 1] else i
+    start = episode_starts(ep)  # row of each frame's episode start
     rows = np.arange(0, len(ds), stride)
     hist_idx = np.maximum(rows[:, None] - np.arange(n_obs_steps - 1, -1, -1)[None], start[rows][:, None])
     image_key = next(k for k in ds.meta.features if k.startswith("observation.images."))
@@ -100,10 +99,7 @@ def baselines(frames: dict, idx: list[int]) -> dict[str, np.ndarray]:
 
 def past_displacements(kp: np.ndarray, episode: np.ndarray, n: int) -> np.ndarray:
     """(N, n, K, 2): each frame's last n keypoint displacements x_{t-k+1} - x_{t-k}, zero before its episode."""
-    start = np.zeros(len(kp), dtype=np.int64)
-    new = np.r_[True, episode[1:] != episode[:-1]]
-    start[new] = np.flatnonzero(new)
-    start = np.maximum.accumulate(start)
+    start = episode_starts(episode)
     rows = np.arange(len(kp))
     return np.stack([kp[np.maximum(rows - k + 1, start)] - kp[np.maximum(rows - k, start)] for k in range(1, n + 1)], 1)
 
