@@ -1,0 +1,123 @@
+"""End-to-end training speed of the benchmark's runs: lerobot-train (before) vs forge-train (after), one machine.
+
+    python benchmarks/training_speed.py --dataset /work/data/toolhit64 [--steps 150] [--out /tmp/speed]
+                                        [--json benchmarks/results/training_speed.json]
+
+Each of the benchmark's runs (stage 1, forge's stage 2, fm, dp: the very flags `forge-benchmark` passes,
+`lerobot_policy_forge.benchmark.runs`) is trained --steps steps at batch 64 twice, one after the other
+on the same machine with nothing else running: `before`, LeRobot's `lerobot-train` with one loader
+worker (the benchmark's trainer until this change); `after`, `forge-train` (the same loop with the dataset
+held in memory, no worker). From lerobot-train's own log lines after the first --log-freq window
+(warm-up): the mean update and data-wait seconds per step and the samples/s they give (batch / (update
++ data)), and samples/s from the log's wall clock. forge's stage 2 reads the `after` stage-1 checkpoint.
+--paper adds the paper preset's per-step time (ResNet18, width 512) on this machine, for the estimates
+in docs/benchmark.md. Prints a table and writes JSON.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import re
+import subprocess
+import sys
+from datetime import datetime
+from pathlib import Path
+
+BIN = Path(sys.executable).parent
+LINE = re.compile(r"INFO (\d{4}-\d\d-\d\d \d\d:\d\d:\d\d) .*?step:(\S+) .*?updt_s:([0-9.]+) data_s:([0-9.]+)")
+
+
+def parse(log: Path, batch: int, log_freq: int) -> dict:
+    rows = [(datetime.strptime(m.group(1), "%Y-%m-%d %H:%M:%S"), float(m.group(3)), float(m.group(4)))
+            for m in LINE.finditer(log.read_text(errors="replace"))]
+    if len(rows) < 3:
+        raise SystemExit(f"error: {log} has {len(rows)} log lines; raise --steps (>= 3 x --log-freq)")
+    rows = rows[1:]  # the first window holds the start-up (first batch, allocations)
+    updt = sum(r[1] for r in rows) / len(rows)
+    data = sum(r[2] for r in rows) / len(rows)
+    wall = (rows[-1][0] - rows[0][0]).total_seconds()
+    steps = (len(rows) - 1) * log_freq
+    return {"updt_s": updt, "data_s": data, "step_s": updt + data, "samples_per_s": batch / (updt + data),
+            "data_share_of_update": data / updt, "wall_samples_per_s": batch * steps / wall if wall > 0 else None,
+            "log_windows": len(rows)}
+
+
+def main(argv=None) -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--dataset", type=Path, required=True, help="a forge-build-sim --root (DIR_seen beside it)")
+    p.add_argument("--steps", type=int, default=150)
+    p.add_argument("--dp-steps", type=int, default=60, help="dp's steps (its step is ~5x the others')")
+    p.add_argument("--log-freq", type=int, default=10)
+    p.add_argument("--batch-size", type=int, default=64)
+    p.add_argument("--methods", default="stage1,forge,fm,dp")
+    p.add_argument("--paper", action="store_true", help="also the paper preset (after only)")
+    p.add_argument("--paper-steps", type=int, default=40, help="the paper preset's steps (per run)")
+    p.add_argument("--out", type=Path, default=Path("/tmp/forge_training_speed"))
+    p.add_argument("--json", type=Path, default=Path(__file__).parent / "results" / "training_speed.json")
+    args = p.parse_args(argv)
+    from lerobot_policy_forge.benchmark import runs
+
+    info = json.loads((args.dataset / "meta" / "info.json").read_text())
+    side = info["features"]["observation.images.agentview"]["shape"][0]
+    seen = args.dataset.with_name(args.dataset.name + "_seen")
+    repo = json.loads((args.dataset / "meta" / "toolhit_splits.json").read_text()).get("split_datasets", {}) \
+        .get("seen", {}).get("repo_id", "local/x_seen").removesuffix("_seen")
+    modes = {"before": ("lerobot-train", 1), "after": ("forge-train", 0)}
+    results: dict = {}
+    todo = [(m, mode, "cpu") for m in args.methods.split(",") for mode in ("before", "after")]
+    if args.paper:
+        todo += [(m, "after", "paper") for m in ("stage1", "forge", "fm")]
+    for method, mode, preset in sorted(todo, key=lambda x: (x[0] != "stage1", x[2] != "cpu")):
+        out = args.out / preset
+        run = runs(out, preset)[method]
+        flags = [f for f in run.flags if not f.startswith("--policy.keypoint_model_path")]
+        if method == "forge":
+            flags.append(f"--policy.keypoint_model_path={out / 'runs' / 'stage1_after' / 'checkpoints' / 'last' / 'pretrained_model'}")
+        if method == "dp":
+            crop = round(side * 7 / 8)
+            flags.append(f"--policy.crop_shape=[{crop},{crop}]")
+        root, repo_id = (args.dataset, repo) if run.data == "full" else (seen, f"{repo}_seen")
+        steps = args.paper_steps if preset == "paper" else args.dp_steps if method == "dp" else args.steps
+        trainer, workers = modes[mode]
+        run_dir = out / "runs" / f"{method}_{mode}"
+        log = out / "logs" / f"{method}_{mode}.log"
+        log.parent.mkdir(parents=True, exist_ok=True)
+        subprocess.run(["rm", "-rf", str(run_dir)], check=True)
+        cmd = [str(BIN / trainer), f"--dataset.repo_id={repo_id}", f"--dataset.root={root}", *flags,
+               f"--steps={steps}", f"--batch_size={args.batch_size}", f"--save_freq={steps}",
+               f"--log_freq={args.log_freq}", "--policy.device=cpu", "--policy.push_to_hub=false",
+               "--wandb.enable=false", f"--num_workers={workers}", "--seed=1000", f"--output_dir={run_dir}"]
+        if "--policy.type=forge" in flags:
+            cmd.append(f"--policy.scheduler_decay_steps={steps}")
+        print(f"{preset} {method} {mode}: {trainer}, {steps} steps", flush=True)
+        with open(log, "w") as f:
+            rc = subprocess.run(cmd, stdout=f, stderr=subprocess.STDOUT, env={**os.environ, "HF_HUB_OFFLINE": "1"}).returncode
+        if rc != 0:
+            raise SystemExit(f"error: {trainer} for {method} failed (exit {rc}); see {log}")
+        results.setdefault(preset, {}).setdefault(method, {})[mode] = {
+            "trainer": trainer, "num_workers": workers, "steps": steps, **parse(log, args.batch_size, args.log_freq)}
+    print(f"\n{'preset':6} {'run':7} {'mode':7} {'updt_s':>7} {'data_s':>7} {'samples/s':>9} {'wall smp/s':>10} {'speed-up':>8}")
+    for preset, by in results.items():
+        for method, r in by.items():
+            if "before" in r and "after" in r:
+                r["speedup"] = r["after"]["samples_per_s"] / r["before"]["samples_per_s"]
+            for mode, x in r.items():
+                if mode == "speedup":
+                    continue
+                sp = f"{r['speedup']:.2f}x" if mode == "after" and "speedup" in r else ""
+                wall = f"{x['wall_samples_per_s']:.0f}" if x["wall_samples_per_s"] else "--"
+                print(f"{preset:6} {method:7} {mode:7} {x['updt_s']:7.3f} {x['data_s']:7.3f} {x['samples_per_s']:9.0f} "
+                      f"{wall:>10} {sp:>8}")
+    args.json.parent.mkdir(parents=True, exist_ok=True)
+    args.json.write_text(json.dumps({
+        "command": "python benchmarks/training_speed.py " + " ".join(argv if argv is not None else sys.argv[1:]),
+        "machine": f"{platform.machine()} {os.cpu_count()} cores", "image_size": side, "batch_size": args.batch_size,
+        "dataset_frames": info["total_frames"], "results": results}, indent=1))
+    print(f"wrote {args.json}")
+
+
+if __name__ == "__main__":
+    main()

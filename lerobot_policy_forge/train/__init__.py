@@ -1,0 +1,1 @@
+"""Training with LeRobot's own loop, fed from memory: `forge-train` (same flags as lerobot-train)."""
