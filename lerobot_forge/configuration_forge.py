@@ -23,6 +23,7 @@ STAGES = ("keypoints", "actions")
 VARIANTS = ("forge", "fm", "gt_keypoints", "atm", "fm_affordance")
 TOOL_POINTS_FIRST = 2  # keypoints[2:] are the tool points (mask + farthest-point sampling); 0, 1 hitting, target
 KEYPOINT_COORDS = ("displacement", "absolute")
+KEYPOINT_HISTORY = ("relative", "absolute")
 CONFIG_VERSION = 2  # config.json's config_version; 1 (no such key): before displacement coordinates
 # what a version-1 config.json meant by the fields version 2 added (from_pretrained restores these)
 LEGACY_V1 = {"keypoint_coords": "absolute", "condition_initial_points": False}
@@ -54,6 +55,11 @@ class ForgeConfig(PreTrainedConfig):
     # sigma of the displacement coordinates, normalised units (pixels / (image side / 2)): the RMS of the
     # training data's X_{t+h} - x_t, computed from the dataset at a fresh training and saved in config.json
     keypoint_motion_scale: float | None = None
+    # what System 2's keypoint encoder E_kp reads of the history: "absolute", the normalised points of every
+    # step (the default, and what checkpoints without this field read); "relative", x_t and each earlier
+    # step's offset from it in motion units, (x_{t-k} - x_t) / keypoint_motion_scale (absolute points spread
+    # ~5x more than a step's motion: the motion the history shows is a small difference of large inputs)
+    keypoint_history: str = "absolute"
     # System 1's keypoint condition starts at the current step, [x_t, X^_{t+1:t+H}] (Eq. 5's X_{t:t+H}),
     # instead of the plan X^_{t+1:t+H} alone (variants forge, atm, gt_keypoints); with displacement
     # coordinates the plan enters as its motion from x_t, (X^ - x_t) / keypoint_motion_scale. Off by
@@ -138,6 +144,8 @@ class ForgeConfig(PreTrainedConfig):
                              "(render ToolHit's with: python -m forge_datasets.affordance --out DIR)")
         if self.keypoint_coords not in KEYPOINT_COORDS:
             raise ValueError(f"policy.keypoint_coords={self.keypoint_coords!r}: choose one of {KEYPOINT_COORDS}")
+        if self.keypoint_history not in KEYPOINT_HISTORY:
+            raise ValueError(f"policy.keypoint_history={self.keypoint_history!r}: choose one of {KEYPOINT_HISTORY}")
         if self.keypoint_motion_scale is not None and not self.keypoint_motion_scale > 0:
             raise ValueError(f"policy.keypoint_motion_scale must be > 0 (normalised units), got {self.keypoint_motion_scale}")
         if self.plan_cache_reuse < 0:
@@ -230,6 +238,11 @@ class ForgeConfig(PreTrainedConfig):
     def displacement(self) -> bool:
         """System 2 (and System 1's view of the plan next to x_t) in displacement coordinates."""
         return self.keypoint_coords == "displacement"
+
+    @property
+    def needs_motion_scale(self) -> bool:
+        """System 2 uses keypoint_motion_scale: displacement coordinates or a relative history."""
+        return self.displacement or (self.keypoint_history == "relative" and self.n_obs_steps > 1)
 
     @property
     def track_indices(self) -> list[int]:

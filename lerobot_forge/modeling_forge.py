@@ -75,9 +75,17 @@ class KeypointFlow(nn.Module):
         self.velocity = VelocityMLP((h, k, 2), cfg.image_feature_dim + cfg.keypoint_feature_dim, cfg.hidden_dim,
                                     cfg.num_blocks, cfg.time_embed_dim)
 
+    def kp_input(self, kp_hist: Tensor) -> Tensor:
+        """What E_kp reads (B, n_obs * K * 2) of kp_hist (B, n_obs, K, 2) normalised: with
+        keypoint_history="relative" the earlier steps as offsets from x_t in motion units, then x_t."""
+        if self.cfg.keypoint_history == "relative" and kp_hist.shape[1] > 1:
+            current = kp_hist[:, -1:]
+            kp_hist = torch.cat([(kp_hist[:, :-1] - current) / self._scale(), current], dim=1)
+        return kp_hist.flatten(1)
+
     def condition(self, image: Tensor, kp_hist: Tensor) -> Tensor:
         """image (B, 3, H, W); kp_hist (B, n_obs, K, 2) normalised -> (B, cond_dim)."""
-        return torch.cat([self.image(image), self.kp_encoder(kp_hist.flatten(1))], dim=-1)
+        return torch.cat([self.image(image), self.kp_encoder(self.kp_input(kp_hist))], dim=-1)
 
     def _scale(self) -> float:
         if self.cfg.keypoint_motion_scale is None:
@@ -239,6 +247,8 @@ def saved_config_json(path, hub: dict | None = None) -> dict:
 def upgrade_legacy_config(config: ForgeConfig, raw: dict) -> None:
     """A version-1 config.json (no config_version) lacks the fields version 2 added, which draccus then
     fills with version 2's defaults; restore what version 1 meant by them."""
+    if "keypoint_history" not in raw:  # saved before the relative history: E_kp read absolute points
+        config.keypoint_history = "absolute"
     if "config_version" in raw:
         return
     for name, value in LEGACY_V1.items():
@@ -321,10 +331,10 @@ class ForgePolicy(PreTrainedPolicy):
         self.keypoint_flow = KeypointFlow(config) if config.has_system2 else None
         self.action_flow = ActionFlow(config) if config.stage == "actions" else None
         own_scale = config.stage == "keypoints" or config.variant == "gt_keypoints"  # else System 2's
-        if fresh and own_scale and config.displacement and config.keypoint_motion_scale is None:
+        if fresh and own_scale and config.needs_motion_scale and config.keypoint_motion_scale is None:
             meta = kwargs.get("dataset_meta")
             if meta is None or getattr(meta, "root", None) is None:
-                raise ValueError("policy.keypoint_coords=displacement needs policy.keypoint_motion_scale: lerobot-train "
+                raise ValueError("policy.keypoint_coords=displacement (or keypoint_history=relative) needs policy.keypoint_motion_scale: lerobot-train "
                                  "computes it from the dataset; without one, pass it (motion_scale_from_dataset(root)) "
                                  "or set --policy.keypoint_coords=absolute")
             config.keypoint_motion_scale = motion_scale_from_dataset(meta.root, config.track_indices, config.image_size,
@@ -381,8 +391,9 @@ class ForgePolicy(PreTrainedPolicy):
                                  f"{getattr(self.config, name)}: set --policy.{name}={stage1.get(name)}")
         # System 2 is used in its own coordinates: stage 2 takes them (and their scale) from its checkpoint
         self.config.keypoint_coords = stage1["keypoint_coords"]
+        self.config.keypoint_history = stage1.get("keypoint_history", "absolute")
         self.config.keypoint_motion_scale = stage1.get("keypoint_motion_scale")
-        if self.config.displacement and self.config.keypoint_motion_scale is None:
+        if self.config.needs_motion_scale and self.config.keypoint_motion_scale is None:
             raise ValueError(f"{cfg_file} says keypoint_coords=displacement but has no keypoint_motion_scale: retrain "
                              "stage 1 with this lerobot_policy_forge")
         state = load_file(str(weights))

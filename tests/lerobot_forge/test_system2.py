@@ -244,3 +244,32 @@ def test_keypoints_stay_pixels_when_lerobot_normalises_every_input():
     out = norm({"observation": {"observation.keypoints": kp, "observation.state": torch.full((1, 23), 12.0)}})
     assert torch.equal(out["observation"]["observation.keypoints"], kp)
     assert torch.allclose(out["observation"]["observation.state"], torch.ones(1, 23))
+
+
+def test_system2_reads_its_history_relative_to_x_t():
+    """keypoint_history="relative": E_kp reads the earlier steps as offsets from x_t in motion units,
+    then x_t; moving every keypoint of the history by the same amount changes only the x_t part."""
+    flow = make("keypoints", n_obs_steps=3, keypoint_motion_scale=0.25, keypoint_history="relative").keypoint_flow
+    hist = torch.rand(2, 3, 7, 2)
+    inp = flow.kp_input(hist).view(2, 3, 7, 2)
+    assert torch.allclose(inp[:, :2], (hist[:, :2] - hist[:, 2:]) / 0.25) and torch.equal(inp[:, 2], hist[:, 2])
+    moved = flow.kp_input(hist + 0.3).view(2, 3, 7, 2)
+    assert torch.allclose(moved[:, :2], inp[:, :2], atol=1e-6) and not torch.allclose(moved[:, 2], inp[:, 2])
+    absolute = make("keypoints", n_obs_steps=3, keypoint_history="absolute").keypoint_flow
+    assert torch.equal(absolute.kp_input(hist), hist.flatten(1))
+
+
+def test_a_checkpoint_saved_before_the_relative_history_reads_absolute_points():
+    """fixtures/forge_v2_stage1: a version-2 System 2 with history 3 saved by the code before keypoint_history
+    (its config.json has no such key), with its plan for fixed inputs and noise: it loads as "absolute" and
+    plans exactly as before."""
+    fixture = Path(__file__).parent / "fixtures" / "forge_v2_stage1"
+    assert "keypoint_history" not in json.loads((fixture / "config.json").read_text())
+    expected = torch.load(fixture / "expected_outputs.pt")
+    policy = ForgePolicy.from_pretrained(fixture)
+    assert policy.config.keypoint_history == "absolute"
+    torch.manual_seed(7)
+    assert torch.equal(policy.predict_keypoints(expected["obs"]), expected["plan_seed7"])
+    policy.config.keypoint_history = "relative"  # the same weights reading the other input: another plan
+    torch.manual_seed(7)
+    assert not torch.allclose(policy.predict_keypoints(expected["obs"]), expected["plan_seed7"])
