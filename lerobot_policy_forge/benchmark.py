@@ -19,9 +19,22 @@ rollouts from seed --eval-seed (the builder's seeds are >= 100000: disjoint), in
 
 Resumable: a finished run or evaluation is skipped, a killed run continues from its last
 checkpoint (`--resume=true`; checkpoints every --save-freq steps), a killed evaluation is redone
-(one tool: minutes). Rerunning a finished benchmark only rewrites the tables. Outputs:
-benchmarks/results/benchmark_{main,representation,diversity}.json, docs/benchmark.md and
-docs/figures/benchmark.png (--results-dir, --docs, --figure). Training logs: OUT/logs/.
+(one tool: minutes). Rerunning a finished benchmark only rewrites the tables. Outputs, all under
+--out unless told otherwise: OUT/results/benchmark_{main,...}.json, OUT/benchmark.md and
+OUT/figures/ (--results-dir, --docs, --figure); training and evaluation logs: OUT/logs/.
+
+Training seeds and learning curves: --seeds trains every action policy once per seed (pooled and
+per-seed rates); the first seed's checkpoints at the --curve fractions of --steps are evaluated too
+(--curve-episodes rollouts each), and each method gets a verdict, converged or still rising.
+
+The paper's budget, for a machine with a GPU: --preset paper (ResNet18, width 512; 240k steps of
+System 2, 120k of each action policy), e.g.
+    forge-benchmark --dataset data/toolhit --out outputs/paper --preset paper --table main --seeds 1000,1001,1002
+Its time per run from seconds per step measured by benchmarks/training_speed.py --paper (forge-train,
+64 px, batch 64) on a 2-core CPU, the only machine measured: stage 1 0.435 s x 240k = 29 h, forge's
+stage 2 0.675 s x 120k = 22.5 h, fm 0.537 s x 120k = 17.9 h per run (docs/benchmark.md, "What a budget
+costs"); a GPU's time is not estimated (none was available to measure). The cpu preset's benchmark
+(--steps 4000, System 2 8000) takes 10 min (stage 1), 8 min (forge), 5 min (fm) per run on that CPU.
 """
 
 from __future__ import annotations
@@ -39,7 +52,6 @@ from pathlib import Path
 from .stats import fmt, one_sided_p, rate
 
 BIN = Path(sys.executable).parent
-REPO = Path(__file__).resolve().parents[1]
 TOOLS = ["hammer", "tobject", "pickaxe", "mustard", "scoop", "shoe", "book"]
 SEEN = ["hammer", "tobject", "pickaxe", "mustard"]
 UNSEEN = ["scoop", "shoe", "book"]
@@ -113,6 +125,16 @@ class Run:
     data: str  # "full", "seen", or a split under OUT/data
     flags: list[str]
     needs: list[str] = field(default_factory=list)  # runs whose checkpoints it reads
+    seed: int | None = None  # lerobot-train --seed (None: --seeds' first)
+
+
+def seeded(run: Run, seed: int, args) -> Run:
+    """The run of an action policy trained with another seed: NAME_seedS (the first of --seeds keeps NAME).
+    Seeds vary System 1's training (initialisation, batches, perturbations, plan samples); the System 2
+    runs it needs (stage1, stage1_atm) are one run each, shared by every seed."""
+    if seed == args.seeds[0]:
+        return run
+    return Run(f"{run.name}_seed{seed}", run.data, run.flags, run.needs, seed)
 
 
 @dataclass
@@ -240,6 +262,21 @@ def log_speed(log: Path) -> dict:
             "log_lines": len(updt)}
 
 
+def curve_steps(steps: int, args) -> list[int]:
+    """The checkpoints a learning curve evaluates: --curve's fractions of the budget, and the budget."""
+    return sorted({max(1, round(f * steps)) for f in args.curve} | {steps})
+
+
+def save_freq(steps: int, args) -> int:
+    """Checkpoint every --save-freq steps, refined so that every learning-curve step is saved."""
+    from math import gcd
+
+    f = min(args.save_freq, steps)
+    for s in curve_steps(steps, args):
+        f = gcd(f, s)
+    return f
+
+
 def run_steps(name: str, args) -> int:
     """A run's budget: --stage1-steps for the System 2 runs (stage1, stage1_atm), --steps for the rest."""
     return args.stage1_steps if name.startswith("stage1") else args.steps
@@ -262,7 +299,7 @@ def train(run: Run, args) -> None:
     log.parent.mkdir(parents=True, exist_ok=True)
     if done > 0:
         print(f"  {run.name}: resuming at step {done}/{steps} (log {log})", flush=True)
-        cmd = [str(BIN / "lerobot-train"), "--resume=true",
+        cmd = [str(BIN / args.trainer), "--resume=true",
                f"--config_path={run_dir / 'checkpoints' / 'last' / 'pretrained_model' / 'train_config.json'}"]
     else:
         if run_dir.exists():
@@ -275,18 +312,18 @@ def train(run: Run, args) -> None:
             side = min(info["features"]["observation.images.agentview"]["shape"][:2])
             crop = int(round(side * 7 / 8))
             sized.append(f"--policy.crop_shape=[{crop},{crop}]")
-        cmd = [str(BIN / "lerobot-train"), f"--dataset.repo_id={repo_id}", f"--dataset.root={root}", *run.flags,
+        cmd = [str(BIN / args.trainer), f"--dataset.repo_id={repo_id}", f"--dataset.root={root}", *run.flags,
                *sized, f"--steps={steps}", f"--batch_size={args.batch_size}",
-               f"--save_freq={min(args.save_freq, steps)}", f"--log_freq={args.log_freq}",
+               f"--save_freq={save_freq(steps, args)}", f"--log_freq={args.log_freq}",
                f"--policy.device={args.device}", "--policy.push_to_hub=false", "--wandb.enable=false",
-               f"--num_workers={args.num_workers}", f"--seed={args.train_seed}", f"--output_dir={run_dir}"]
+               f"--num_workers={args.num_workers}", f"--seed={run.seed or args.seeds[0]}", f"--output_dir={run_dir}"]
     t = time.time()
     with open(log, "a") as f:
         f.write(f"\n$ {' '.join(cmd)}\n")
         f.flush()
-        rc = subprocess.run(cmd, stdout=f, stderr=subprocess.STDOUT, cwd=REPO).returncode
+        rc = subprocess.run(cmd, stdout=f, stderr=subprocess.STDOUT, cwd=args.out).returncode
     if rc != 0 or last_step(run_dir) < steps:
-        raise BenchmarkError(f"lerobot-train for {run.name} failed (exit {rc}); see the end of {log}; rerun the same "
+        raise BenchmarkError(f"{args.trainer} for {run.name} failed (exit {rc}); see the end of {log}; rerun the same "
                              "command to continue from its last checkpoint")
     wall = run_dir / "benchmark_wall_s.json"
     prev = json.loads(wall.read_text())["wall_s"] if wall.exists() else 0.0
@@ -298,23 +335,28 @@ def train(run: Run, args) -> None:
 EVAL_TAGS = {"--env.oracle_keypoints=true": "_oracle", "--env.keypoint_source=tracked": "_tracked"}
 
 
-def eval_dir(method: Method, tool: str, args) -> Path:
-    tag = method.run + "".join(EVAL_TAGS[f] for f in method.env_flags)
+def eval_dir(method: Method, tool: str, args, run: str | None = None, step: int | None = None) -> Path:
+    tag = (run or method.run) + "".join(EVAL_TAGS[f] for f in method.env_flags) + (f"@{step}" if step else "")
     return args.out / "eval" / tag / tool
 
 
-def evaluate(method: Method, tool: str, args) -> Path:
-    out = eval_dir(method, tool, args)
+def evaluate(method: Method, tool: str, args, run: str | None = None, step: int | None = None,
+             episodes: int | None = None) -> Path:
+    """lerobot-eval of run `run` (default: the method's) at checkpoint `step` (default: its last) on `tool`."""
+    out = eval_dir(method, tool, args, run, step)
     info = out / "eval_info.json"
     if info.exists():
         return info
     if out.exists():
         shutil.rmtree(out)  # a killed evaluation: redo it
-    model = args.out / "runs" / method.run / "checkpoints" / "last" / "pretrained_model"
+    checkpoint = f"{step:06d}" if step else "last"
+    model = args.out / "runs" / (run or method.run) / "checkpoints" / checkpoint / "pretrained_model"
     log = args.out / "logs" / f"eval_{out.parent.name}_{tool}.log"
-    n = args.episodes_per_setting
+    n = episodes or args.episodes_per_setting
     shape = json.loads((model / "config.json").read_text())["input_features"]["observation.images.agentview"]["shape"]
-    size = [f"--env.observation_height={shape[1]}", f"--env.observation_width={shape[2]}"]  # as trained
+    # as trained; the videos lerobot-eval writes at the same size (rendering them at 256 px was a third of a rollout)
+    size = [f"--env.observation_height={shape[1]}", f"--env.observation_width={shape[2]}",
+            f"--env.visualization_height={shape[1]}", f"--env.visualization_width={shape[2]}"]
     cmd = [str(BIN / "lerobot-eval"), f"--policy.path={model}", f"--policy.device={args.device}", "--env.type=toolhit",
            *size,
            f"--env.tools=[{tool}]", f"--env.settings=[{','.join(map(str, args.eval_settings))}]", *method.env_flags,
@@ -324,10 +366,10 @@ def evaluate(method: Method, tool: str, args) -> Path:
     with open(log, "w") as f:
         f.write(f"$ {' '.join(cmd)}\n")
         f.flush()
-        rc = subprocess.run(cmd, stdout=f, stderr=subprocess.STDOUT, cwd=REPO).returncode
+        rc = subprocess.run(cmd, stdout=f, stderr=subprocess.STDOUT, cwd=args.out).returncode
     if rc != 0 or not info.exists():
         raise BenchmarkError(f"lerobot-eval of {method.name} on {tool} failed (exit {rc}); see the end of {log}")
-    print(f"  {method.name}: evaluated on {tool} in {time.time() - t:.0f} s", flush=True)
+    print(f"  {method.name}: evaluated {out.parent.name} on {tool} in {time.time() - t:.0f} s", flush=True)
     return info
 
 
@@ -411,6 +453,8 @@ def hypotheses(table: str, m: dict) -> dict:
 
 def budget(args) -> dict:
     return {"steps": args.steps, "stage1_steps": args.stage1_steps, "batch_size": args.batch_size,
+            "seeds": args.seeds, "curve_steps": curve_steps(args.steps, args), "curve_episodes": args.curve_episodes,
+            "trainer": args.trainer, "eval_jobs": args.eval_jobs,
             "note": "every action policy trains --steps at --batch-size; FORGE's and ATM-style's System 2 "
                     "(stage 1) --stage1-steps on the action-free data besides"}
 
@@ -418,7 +462,8 @@ def budget(args) -> dict:
 def build_table(table: str, names: list[str], args, evaluated: dict[str, dict]) -> dict:
     ms = {n: evaluated[n] for n in names if n in evaluated}
     speed = {}
-    for r in sorted({methods(args.out)[n].run for n in names} | ({"stage1", "stage1_atm"} if table == "main" else set())):
+    own = {seeded(Run(methods(args.out)[n].run, "", []), s, args).name for n in names for s in args.seeds}
+    for r in sorted(own | ({"stage1", "stage1_atm"} if table == "main" else set())):
         run_dir = args.out / "runs" / r
         if (run_dir / "benchmark_wall_s.json").exists():
             speed[r] = {**log_speed(args.out / "logs" / f"{r}.log"),
@@ -444,32 +489,81 @@ def build_table(table: str, names: list[str], args, evaluated: dict[str, dict]) 
 
 
 def run_table(table: str, names: list[str], args) -> dict:
-    """Train and evaluate what `table` needs (resumable); returns the table."""
+    """Train and evaluate what `table` needs (resumable), one seed after the other (each seed's runs, then
+    their evaluations, --eval-jobs at a time), so that a session cut short leaves whole seeds; returns the table."""
+    from concurrent.futures import ThreadPoolExecutor
+
     all_runs, all_methods = runs(args.out, args.preset), methods(args.out)
-    needed = []
-    for n in names:
-        r = all_runs[all_methods[n].run]
-        for dep in r.needs + [r.name]:
-            if dep not in needed:
-                needed.append(dep)
-    print(f"{table}: runs {', '.join(needed)}; {args.steps} steps x batch {args.batch_size} each (System 2 runs "
-          f"{args.stage1_steps})", flush=True)
-    for r in needed:
-        train(all_runs[r], args)
+    print(f"{table}: {args.steps} steps x batch {args.batch_size} per action policy (System 2 runs "
+          f"{args.stage1_steps}), seeds {','.join(map(str, args.seeds))}, trainer {args.trainer}", flush=True)
+    cells_of: dict[str, dict[int, list]] = {n: {} for n in names}
+    curves: dict[str, dict[int, list]] = {n: {} for n in names}
+    evaluation: dict[str, dict] = {}  # run -> lerobot-eval's own seconds, rollouts
+    for seed in args.seeds:
+        needed: list[Run] = []
+        for n in names:
+            r = all_runs[all_methods[n].run]
+            for dep in [all_runs[d] for d in r.needs] + [seeded(r, seed, args)]:
+                if dep.name not in [x.name for x in needed]:
+                    needed.append(dep)
+        for r in needed:
+            train(r, args)
+        jobs = []  # (method, tool, run, step, episodes)
+        for n in names:
+            m = all_methods[n]
+            run = seeded(all_runs[m.run], seed, args).name
+            jobs += [(n, tool, run, None, None) for tool in m.tools]
+            if seed == args.seeds[0]:  # the learning curve: the first seed's earlier checkpoints
+                for step in curve_steps(args.steps, args)[:-1]:
+                    jobs += [(n, tool, run, step, args.curve_episodes) for tool in m.tools]
+        with ThreadPoolExecutor(args.eval_jobs) as pool:
+            done = list(pool.map(lambda j: evaluate(all_methods[j[0]], j[1], args, j[2], j[3], j[4]), jobs))
+        for (n, tool, run, step, _), info in zip(jobs, done):
+            e = evaluation.setdefault(run, {"eval_s": 0.0, "rollouts": 0, "lerobot_eval_calls": 0})
+            overall = json.loads(info.read_text())["overall"]
+            e["eval_s"] += overall.get("eval_s", 0.0)
+            e["rollouts"] += overall["n_episodes"]
+            e["lerobot_eval_calls"] += 1
+            if step is None:
+                cells_of[n].setdefault(seed, []).extend(cells(info, tool))
+            if seed == args.seeds[0]:
+                curves[n].setdefault(step or args.steps, []).extend(cells(info, tool))
     evaluated = {}
     for n in names:
-        m = all_methods[n]
-        results = []
-        for tool in m.tools:
-            results += cells(evaluate(m, tool, args), tool)
-        evaluated[n] = summarise(results)
-    return build_table(table, names, args, evaluated)
+        pooled = [c for seed in args.seeds for c in cells_of[n][seed]]
+        evaluated[n] = summarise(pooled)
+        evaluated[n]["seeds"] = {str(seed): summarise(cells_of[n][seed])["overall"] for seed in args.seeds}
+        run = all_runs[all_methods[n].run].name
+        from .curves import learning_curve
+
+        evaluated[n]["curve"] = learning_curve(curves[n], args.out / "logs" / f"{run}.log")
+    t = build_table(table, names, args, evaluated)
+    t["evaluation"] = evaluation
+    t["wall"] = benchmark_wall(args, set(evaluation) | set(t["training"]))
+    return t
+
+
+def benchmark_wall(args, run_names: set[str]) -> dict:
+    """The benchmark's wall clock, from its files: the first log line of its runs' training to the last
+    evaluation written (so a resumed or re-printed benchmark reports the time its work took)."""
+    from datetime import datetime
+
+    starts = []
+    for r in run_names:
+        log = args.out / "logs" / f"{r}.log"
+        m = re.search(r"INFO (\d{4}-\d\d-\d\d \d\d:\d\d:\d\d)", log.read_text(errors="replace")) if log.exists() else None
+        if m:
+            starts.append(datetime.strptime(m.group(1), "%Y-%m-%d %H:%M:%S").timestamp())
+    ends = [f.stat().st_mtime for r in run_names for f in (args.out / "eval").glob(f"{r}*/*/eval_info.json")]
+    if not starts or not ends:
+        return {}
+    return {"wall_s": max(ends) - min(starts), "note": "first training log line to the last evaluation written"}
 
 
 def table_markdown(t: dict) -> str:
     tools = list(dict.fromkeys(c["tool"] for m in t["methods"].values() for c in m["results"]))
     head = ["method"] + [f"{tool} S{s}" for tool in tools for s in SETTINGS] + [f"{tool}" for tool in tools] + \
-        ["overall (95 % CI)", "paper"]
+        ["overall (95 % CI)", "per training seed", "learning curve", "paper"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for name, m in t["methods"].items():
         by = {(c["tool"], c["setting"]): c for c in m["results"]}
@@ -479,10 +573,15 @@ def table_markdown(t: dict) -> str:
         row += [f"{m['per_tool'][tool]['rate']:.2f}" if tool in m["per_tool"] else "--" for tool in tools]
         o = m["overall"]
         row.append(fmt(o["successes"], o["n"]))
+        seeds = m.get("seeds", {})
+        row.append(", ".join(f"{v['successes']}/{v['n']}" for v in seeds.values()) if len(seeds) > 1 else "one seed")
+        curve = m.get("curve", {})
+        row.append(" -> ".join(f"{p['rate']:.2f}" for p in curve.get("points", [])) + f" ({curve['verdict']})"
+                   if curve.get("points") else "--")
         row.append(f"{t['paper'][name]['avg']:.2f}" if name in t["paper"] else "--")
         lines.append("| " + " | ".join(row) + " |")
     if t["table"] == "representation":
-        lines.append("| FM + human video prompts | " + " | ".join(["--"] * (len(head) - 3)) +
+        lines.append("| FM + human video prompts | " + " | ".join(["--"] * (len(head) - 5)) + " | -- | -- |" +
                      " | not reproducible: no human videos | 0.19 |")
     return "\n".join(lines)
 
@@ -521,17 +620,35 @@ def parse_args(argv=None):
     p.add_argument("--batch-size", type=int, default=64)
     p.add_argument("--save-freq", type=int, default=250, help="checkpoint every N steps (a kill loses < N steps)")
     p.add_argument("--log-freq", type=int, default=50)
-    p.add_argument("--num-workers", type=int, default=1, help="lerobot-train loader workers")
+    p.add_argument("--trainer", default="forge-train", choices=["forge-train", "lerobot-train"],
+                   help="forge-train: lerobot-train with the dataset held in memory (same loop and flags; "
+                        "docs/policy.md, 'Training speed'); lerobot-train: LeRobot's, decoding video every sample")
+    p.add_argument("--num-workers", type=int, default=None,
+                   help="loader workers (default: 0 with forge-train, 1 with lerobot-train)")
     p.add_argument("--device", default="cpu")
+    p.add_argument("--seeds", default=None,
+                   help="comma list of training seeds: every action policy is trained once per seed (runs NAME, "
+                        "NAME_seedS), rates per seed and pooled (default: --train-seed)")
     p.add_argument("--train-seed", type=int, default=1000)
+    p.add_argument("--curve", default="0.25,0.5",
+                   help="learning curve: the fractions of --steps whose checkpoints are evaluated besides the last "
+                        "(first seed; --curve-episodes each); '' for none")
+    p.add_argument("--curve-episodes", type=int, default=10, help="rollouts per tool x setting at curve checkpoints")
+    p.add_argument("--eval-jobs", type=int, default=2, help="lerobot-eval processes at once")
     p.add_argument("--eval-seed", type=int, default=1000, help="lerobot-eval --seed (builder seeds are >= 100000)")
     p.add_argument("--eval-batch", type=int, default=10, help="lerobot-eval --eval.batch_size")
     p.add_argument("--eval-settings", default="1,2,3", help="settings evaluated (all three for results)")
-    p.add_argument("--results-dir", type=Path, default=REPO / "benchmarks" / "results")
-    p.add_argument("--docs", type=Path, default=REPO / "docs" / "benchmark.md")
-    p.add_argument("--figure", type=Path, default=REPO / "docs" / "figures" / "benchmark.png")
+    # where the tables go: under --out by default, never beside the installed package (this repository's
+    # pages are written with --results-dir benchmarks/results --docs docs/benchmark.md --figure docs/figures/benchmark.png)
+    p.add_argument("--results-dir", type=Path, default=None, help="the tables' JSON (default: OUT/results)")
+    p.add_argument("--docs", type=Path, default=None, help="the Markdown page (default: OUT/benchmark.md)")
+    p.add_argument("--figure", type=Path, default=None,
+                   help="the success chart; the other figures beside it (default: OUT/figures/benchmark.png)")
     args = p.parse_args(argv)
-    # absolute: lerobot-train and lerobot-eval run in the repository, not in the caller's folder
+    args.results_dir = args.results_dir or args.out / "results"
+    args.docs = args.docs or args.out / "benchmark.md"
+    args.figure = args.figure or args.out / "figures" / "benchmark.png"
+    # absolute: lerobot-train and lerobot-eval run in --out, not in the caller's folder
     for name in ("dataset", "out", "results_dir", "docs", "figure", "planner_dataset"):
         if getattr(args, name) is not None:
             setattr(args, name, getattr(args, name).absolute())
@@ -543,10 +660,21 @@ def parse_args(argv=None):
         p.error(f"--eval-settings {args.eval_settings!r}: a comma list of settings 1, 2, 3")
     if not args.eval_settings or any(s not in SETTINGS for s in args.eval_settings):
         p.error(f"--eval-settings: choose from {SETTINGS}")
+    try:
+        args.seeds = [int(x) for x in (args.seeds or str(args.train_seed)).split(",") if x.strip()]
+        args.curve = sorted({float(x) for x in args.curve.split(",") if x.strip()})
+    except ValueError:
+        p.error("--seeds is a comma list of integers, --curve a comma list of fractions in (0, 1)")
+    if not args.seeds or len(set(args.seeds)) < len(args.seeds):
+        p.error(f"--seeds {args.seeds}: give distinct integers")
+    if any(not 0 < f < 1 for f in args.curve):
+        p.error(f"--curve {args.curve}: fractions of --steps in (0, 1) (the last checkpoint is always evaluated)")
+    if args.num_workers is None:
+        args.num_workers = 0 if args.trainer == "forge-train" else 1
     args.steps = args.steps if args.steps is not None else int(PRESETS[args.preset]["steps.actions"])
     args.stage1_steps = args.stage1_steps if args.stage1_steps is not None else 2 * args.steps
     for name in ("steps", "stage1_steps", "batch_size", "episodes_per_setting", "save_freq", "log_freq", "eval_batch",
-                 "planner_stride", "planner_samples"):
+                 "planner_stride", "planner_samples", "curve_episodes", "eval_jobs"):
         if getattr(args, name) < 1:
             p.error(f"--{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")
     if args.num_workers < 0:
@@ -600,10 +728,17 @@ def main(argv: list[str] | None = None) -> None:
                     t["methods"] = {**{k: v for k, v in old["methods"].items() if k not in t["methods"]},
                                     **t["methods"]}
                     t["training"] = {**old.get("training", {}), **t["training"]}
+                    t["evaluation"] = {**old.get("evaluation", {}), **t.get("evaluation", {})}
             t["methods"] = {n: t["methods"][n] for n in TABLES[table] if n in t["methods"]}  # the table's order
             t["missing"] = [n for n in TABLES[table] if n not in t["methods"]]
             t["hypotheses"] = hypotheses(table, t["methods"])
             path.write_text(json.dumps(t, indent=1))
+            with_curve = {n: m for n, m in t["methods"].items() if len(m.get("curve", {}).get("points", [])) > 1}
+            if with_curve:
+                from .curves import curve_plot
+
+                logs = {n: args.out / "logs" / f"{methods(args.out)[n].run}.log" for n in with_curve}
+                curve_plot(with_curve, LABELS, logs, args.figure.parent / f"curves_{table}.png")
             print_table(t)
             print(f"wrote {path}")
         from .benchmark_report import write_report

@@ -33,23 +33,32 @@ stage 1; the episodes here are new). The paper's System 2 is judged by one sampl
 INTRO = """# Benchmark: the paper's three tables on ToolHit
 
 ```bash
-forge-benchmark --dataset data/toolhit --out outputs/benchmark --table all --steps 1500
+forge-build-sim --tools all --settings 1,2,3 --episodes 10 --image-size 64 --root data/toolhit64 --repo-id local/toolhit64
+forge-benchmark --dataset data/toolhit64 --out outputs/benchmark --table main --methods forge,fm \\
+    --steps 4000 --seeds 1000,1001,1002 --episodes-per-setting 30 --save-freq 1000 \\
+    --results-dir benchmarks/results --docs docs/benchmark.md --figure docs/figures/benchmark.png
 ```
 
-drives LeRobot's own `lerobot-train` and `lerobot-eval` (no forked loops) for every row of the
-paper's Tables 1-3 on ToolHit-v0 (strict scoring, docs/env.md), then writes
-`benchmarks/results/benchmark_{main,representation,diversity}.json`, this page and
-`docs/figures/benchmark.png`. `--dataset` is a `forge-build-sim --tools all --settings 1,2,3
---episodes 30` root (630 demonstrations; `DIR_seen` beside it holds the 4 seen tools' 360).
-Every run has its own LeRobot `output_dir` under `--out/runs/`; a finished run is skipped, a killed
-one continues with `--resume=true` from its last checkpoint (`--save-freq`, 250 steps: a few
-minutes), a killed evaluation is redone for that tool only, and rerunning a finished benchmark only
-rewrites the tables. Options: `--table main|representation|diversity|tracking|planner|all`, `--methods` (a subset
-of rows), `--preset cpu|paper`, `--steps`, `--stage1-steps` (System 2's, twice `--steps` by default as the
-paper's 240k vs 120k), `--planner-dataset` (held-out episodes for the planner table), `--batch-size`,
-`--episodes-per-setting` (30, as the
-paper), `--eval-seed` (1000; the builder's seeds are >= 100000, so evaluation never replays a
-training episode), `--device`.
+drives LeRobot's own training loop and `lerobot-eval` (no forked loops) for every row of the
+paper's Tables 1-3 on ToolHit-v0 (strict scoring, docs/env.md), then writes the tables' JSON
+(`benchmark_{main,representation,diversity,planner}.json`), a page like this one and its figures:
+under `--out` by default, here into this repository's `benchmarks/results/` and `docs/`. `--dataset` is a `forge-build-sim --tools all --settings 1,2,3` root
+(`DIR_seen` beside it holds the 4 seen tools). Training runs through `forge-train`
+(`--trainer`, default): `lerobot-train` itself, unchanged, with the training set held in memory
+(docs/policy.md, "Training speed"; the same for every method). Every action policy is trained once
+per `--seeds` seed (runs `NAME`, `NAME_seedS`; System 2, run `stage1`, is one run shared by the
+seeds) and evaluated at its last checkpoint with `--episodes-per-setting` rollouts per tool x
+setting; the first seed's run also at the `--curve` fractions of its budget (1/4 and 1/2 by default,
+`--curve-episodes` 10 rollouts each): the learning curve. Every run has its own LeRobot `output_dir`
+under `--out/runs/`; a finished run is skipped, a killed one continues with `--resume=true` from its
+last checkpoint (`--save-freq`), a killed evaluation is redone for that tool only, and rerunning a
+finished benchmark only rewrites the tables. Other options: `--table
+main|representation|diversity|tracking|planner|all`, `--methods` (a subset of rows, merged into the
+table's JSON when the budget matches), `--preset cpu|paper`, `--stage1-steps` (System 2's, twice
+`--steps` by default as the paper's 240k vs 120k), `--planner-dataset` (held-out episodes for the
+planner table), `--batch-size`, `--eval-seed` (1000; the builder's seeds are >= 100000, so
+evaluation never replays a training episode), `--eval-jobs` (lerobot-eval processes at once, 2),
+`--device`.
 
 ## The methods
 
@@ -80,7 +89,10 @@ initial hitting and target points as every baseline is.
 **Departures from the paper.** The CPU preset (`--preset cpu`: a small conv encoder, 4M
 parameters, the paper's history 8 of state and keypoints; DP without history, since its history
 is images that LeRobot decodes and DP encodes one by one) and a budget of a few thousand steps
-instead of 240k + 120k at ResNet18 width, so the absolute rates are not the paper's. The affordance images are drawn from the tools' geometry,
+instead of 240k + 120k at ResNet18 width, so the absolute rates are not the paper's. Training seeds
+(`--seeds`) vary System 1's training (initialisation, batches, perturbations, plan samples); FORGE's
+System 2 is one stage-1 run shared by them. The benchmark's 64-px build has 10 demonstrations per
+tool x setting (210), a third of the paper's 630. The affordance images are drawn from the tools' geometry,
 not hand-annotated photographs, and show the whole strikable boundary (each episode's designated
 point is the `environment_state` every method gets). Human video prompts cannot be reproduced (no
 human videos). The oracle keypoints of `fm_keypoints` are an MPPI demonstration's from the test
@@ -151,6 +163,21 @@ def write_report(results_dir: Path, docs: Path, figure: Path) -> None:
                          "is optimistic until it is rerun with other training and evaluation seeds.")
         if t["hypotheses"]:
             parts.append("")
+        curved = {m: r["curve"] for m, r in t["methods"].items() if len(r.get("curve", {}).get("points", [])) > 1}
+        if curved:
+            b = t["budget"]
+            parts.append(f"**Learning curves** (first seed; checkpoints at steps {', '.join(map(str, b['curve_steps']))}, "
+                         f"{b['curve_episodes']} rollouts per tool x setting before the last): *converged* when the "
+                         "last two points lie inside each other's 95 % interval and the mean loss of the run's last "
+                         "fifth fell less than 5 % from the fifth before (`lerobot_policy_forge/curves.py`).\n")
+            parts.append("| method | success at each checkpoint | loss, last two fifths | verdict |\n|---|---|---|---|")
+            for m, c in curved.items():
+                pts = ", ".join(f"{p['step']}: {p['successes']}/{p['n']} = {p['rate']:.2f}" for p in c["points"])
+                lo = c["loss"]
+                loss = (f"{lo['loss_before']:.3f} -> {lo['loss_last']:.3f} ({100 * lo['relative_fall']:.1f} %)"
+                        if lo.get("flattened") is not None else lo.get("why", "--"))
+                parts.append(f"| {LABELS.get(m, m)} | {pts} | {loss} | {c['verdict']} |")
+            parts.append(f"\n![success against training step, beside the training loss](figures/curves_{name}.png)\n")
         if t.get("training"):
             parts.append("Training, from lerobot-train's logs (mean seconds per step: update, data loading; wall "
                          "clock of the whole run):\n")
@@ -160,6 +187,17 @@ def write_report(results_dir: Path, docs: Path, figure: Path) -> None:
                 d = f"{s['data_s']:.3f}" if s.get("data_s") is not None else "--"
                 parts.append(f"| {r} | {u} | {d} | {s['wall_s'] / 60:.1f} min |")
             parts.append("")
+        if t.get("evaluation"):
+            ev = t["evaluation"]
+            total = sum(e["eval_s"] for e in ev.values())
+            parts.append(f"Evaluation: {sum(e['rollouts'] for e in ev.values())} rollouts in "
+                         f"{sum(e['lerobot_eval_calls'] for e in ev.values())} lerobot-eval calls, {total / 60:.0f} min of "
+                         f"lerobot-eval's own clock ({t['budget'].get('eval_jobs', 2)} at a time)."
+                         + (f" The whole table took {t['wall']['wall_s'] / 60:.0f} min of wall clock on this machine "
+                            f"({t['wall']['note']})." if t.get("wall") else "") + "\n")
+    speed = Path(results_dir) / "training_speed.json"
+    if speed.exists():
+        parts.append(budget_markdown(json.loads(speed.read_text()), tables.get("main")))
     parts.append(f"![success rates with 95 % intervals](figures/{Path(figure).name})\n")
     loss = Path(figure).parent / "loss.png"
     if loss.exists():
@@ -169,6 +207,33 @@ def write_report(results_dir: Path, docs: Path, figure: Path) -> None:
     Path(docs).parent.mkdir(parents=True, exist_ok=True)
     Path(docs).write_text("\n".join(parts))
     chart(tables, figure)
+
+
+def budget_markdown(speed: dict, main: dict | None) -> str:
+    """What a budget costs: measured seconds per step (benchmarks/training_speed.py) times the steps."""
+    from lerobot_forge.presets import PRESETS
+
+    lines = ["## What a budget costs\n",
+             f"Measured by `{speed['command']}` ({speed['machine']}, {speed['image_size']} px, batch "
+             f"{speed['batch_size']}, forge-train); the time of a run is its steps times the measured seconds per step "
+             "(update + data wait), start-up and checkpoints aside.\n",
+             "| preset | run | s per step, this machine | steps | estimated run |", "|---|---|---|---|---|"]
+    for preset, by in speed["results"].items():
+        steps = {"stage1": int(PRESETS[preset]["steps.keypoints"]), "forge": int(PRESETS[preset]["steps.actions"]),
+                 "fm": int(PRESETS[preset]["steps.actions"]), "dp": int(PRESETS[preset]["steps.actions"])}
+        if preset == "cpu" and main:  # the benchmark's own budget
+            b = main["budget"]
+            steps = {"stage1": b["stage1_steps"], "forge": b["steps"], "fm": b["steps"], "dp": b["steps"]}
+        for run, r in by.items():
+            x = r.get("after") or r.get("before")
+            hours = x["step_s"] * steps[run] / 3600
+            lines.append(f"| {preset} | {run} | {x['step_s']:.3f} | {steps[run]} | "
+                         + (f"{hours:.1f} h" if hours >= 1 else f"{hours * 60:.0f} min") + " |")
+    lines.append("\nThe paper preset (`--preset paper`: ResNet18, width 512, 240k + 120k steps) is the budget a "
+                 "user with one GPU should run: `forge-benchmark --dataset data/toolhit --preset paper --out "
+                 "outputs/benchmark_paper --table main --seeds 1000,1001,1002`. Its times above are this CPU's; no "
+                 "GPU was available to measure one, so a GPU's time is not estimated here.\n")
+    return "\n".join(lines)
 
 
 def chart(tables: dict, figure: Path) -> None:
@@ -218,11 +283,11 @@ def chart(tables: dict, figure: Path) -> None:
 if __name__ == "__main__":
     import argparse
 
-    root = Path(__file__).resolve().parents[1]
+    # relative to the current folder (run from the repository's root to rewrite its page), never the package's
     p = argparse.ArgumentParser(description=__doc__)
-    p.add_argument("--results-dir", type=Path, default=root / "benchmarks" / "results")
-    p.add_argument("--docs", type=Path, default=root / "docs" / "benchmark.md")
-    p.add_argument("--figure", type=Path, default=root / "docs" / "figures" / "benchmark.png")
+    p.add_argument("--results-dir", type=Path, default=Path("benchmarks") / "results")
+    p.add_argument("--docs", type=Path, default=Path("docs") / "benchmark.md")
+    p.add_argument("--figure", type=Path, default=Path("docs") / "figures" / "benchmark.png")
     a = p.parse_args()
     write_report(a.results_dir, a.docs, a.figure)
     print(f"wrote {a.docs} and {a.figure}")

@@ -68,11 +68,29 @@ def gallery(out: Path, size: int = 256) -> Path:
 
 
 def read_loss(log: Path) -> tuple[np.ndarray, np.ndarray]:
-    """(steps, losses) from a lerobot-train log (its `step:N ... loss:X` lines; a resumed run's too)."""
-    pairs = {}
-    for m in re.finditer(r"step:(\d+(?:\.\d+)?)([KM]?) .*?loss:([0-9.eE+-]+)", Path(log).read_text(errors="replace")):
-        step = float(m.group(1)) * {"": 1, "K": 1e3, "M": 1e6}[m.group(2)]
-        pairs[int(step)] = float(m.group(3))
+    """(steps, losses) from a lerobot-train log (its `step:N ... loss:X` lines; a resumed run's too).
+
+    LeRobot prints the step rounded above 1000 ("step:2K"), so steps are counted: one line every
+    log_freq steps (from the config it logs), from 0, or for a resumed attempt (a `$ ... --resume=true`
+    line, as forge-benchmark writes before each attempt) from the last checkpoint before it; lines a
+    resumed run redoes replace the killed attempt's."""
+    text = Path(log).read_text(errors="replace")
+    freq = re.search(r"'log_freq': (\d+)", text) or re.search(r"--log_freq=(\d+)", text)
+    pairs: dict[int, float] = {}
+    step, last_checkpoint = 0, 0
+    for line in text.splitlines():
+        if line.startswith("$ "):
+            step = last_checkpoint if "--resume=true" in line else 0
+        m = re.search(r"Checkpoint policy after step (\d+)", line)
+        if m:
+            last_checkpoint = int(m.group(1))
+        m = re.search(r"step:(\d+(?:\.\d+)?)([KM]?) .*?loss:([0-9.eE+-]+)", line)
+        if m:
+            if freq:
+                step += int(freq.group(1))
+            else:  # no config in the log: LeRobot's (rounded) step
+                step = int(float(m.group(1)) * {"": 1, "K": 1e3, "M": 1e6}[m.group(2)])
+            pairs[step] = float(m.group(3))
     if not pairs:
         raise ValueError(f"{log} has no 'step:N ... loss:X' lines: pass a lerobot-train log")
     steps = np.array(sorted(pairs))

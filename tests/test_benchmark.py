@@ -4,6 +4,7 @@ data, resuming after a kill, the statistics, the oracle keypoints."""
 import json
 import os
 import re
+import shutil
 import signal
 import subprocess
 import sys
@@ -58,7 +59,7 @@ def bench(root, out, *extra, timeout=1800):
     cmd = [str(BIN / "forge-benchmark"), "--dataset", str(root), "--out", str(out / "work"), "--steps", "2",
            "--batch-size", "4", "--episodes-per-setting", "1", "--eval-settings", "1", "--save-freq", "1",
            "--num-workers", "0", "--results-dir", str(out / "results"), "--docs", str(out / "benchmark.md"),
-           "--figure", str(out / "benchmark.png"), *extra]
+           "--figure", str(out / "benchmark.png"), "--curve", "", *extra]
     env = {**os.environ, "HF_HUB_OFFLINE": "1"}
     return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=env)
 
@@ -127,6 +128,73 @@ def test_a_killed_benchmark_resumes_from_its_checkpoint(two_tools, tmp_path):
     assert json.loads((tmp_path / "results" / "benchmark_main.json").read_text())["methods"]["fm"]["overall"]["n"] == 3
 
 
+@pytest.mark.slow
+def test_training_seeds_and_the_learning_curve(two_tools, tmp_path):
+    proc = bench(two_tools, tmp_path, "--table", "main", "--methods", "fm", "--steps", "4", "--seeds", "7,8",
+                 "--curve", "0.5", "--curve-episodes", "1", "--episodes-per-setting", "2", "--log-freq", "1")
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    work = tmp_path / "work"
+    for run, seed in (("fm", 7), ("fm_seed8", 8)):  # one run per seed, each trained with its own seed
+        cfg = json.loads((work / "runs" / run / "checkpoints" / "last" / "pretrained_model" / "train_config.json").read_text())
+        assert cfg["seed"] == seed and cfg["num_workers"] == 0
+        assert "forge-train" in (work / "logs" / f"{run}.log").read_text()
+    # the curve's checkpoint was saved and evaluated with --curve-episodes, the last with --episodes-per-setting
+    assert (work / "runs" / "fm" / "checkpoints" / "000002").is_dir()
+    assert "--eval.n_episodes=1" in (work / "logs" / "eval_fm@2_book.log").read_text()
+    fm = json.loads((tmp_path / "results" / "benchmark_main.json").read_text())["methods"]["fm"]
+    # 3 unseen tools x 1 setting x 2 rollouts per seed; the curve's checkpoint 1 rollout each
+    assert set(fm["seeds"]) == {"7", "8"} and all(v["n"] == 6 for v in fm["seeds"].values())
+    assert fm["overall"]["n"] == 12 and fm["overall"]["successes"] == sum(v["successes"] for v in fm["seeds"].values())
+    assert [(p["step"], p["n"]) for p in fm["curve"]["points"]] == [(2, 3), (4, 6)]
+    assert fm["curve"]["verdict"] and (tmp_path / "curves_main.png").stat().st_size > 1000
+    assert "Learning curves" in (tmp_path / "benchmark.md").read_text()
+
+
+@pytest.mark.slow
+def test_outputs_go_under_out_never_beside_the_package(two_tools, tmp_path):
+    """As after `pip install .` (not editable): the discovery package imported from a copy, the command run
+    from another folder, no --results-dir / --docs / --figure: everything lands under --out."""
+    import lerobot_policy_forge
+
+    site = tmp_path / "site"
+    shutil.copytree(Path(lerobot_policy_forge.__file__).parent, site / "lerobot_policy_forge",
+                    ignore=shutil.ignore_patterns("__pycache__"))
+    before = sorted(p.relative_to(site) for p in site.rglob("*"))
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    cmd = [sys.executable, "-c", "import sys; from lerobot_policy_forge.benchmark import main; main(sys.argv[1:])",
+           "--dataset", str(two_tools), "--out", "out", "--table", "main", "--methods", "fm", "--steps", "1",
+           "--batch-size", "2", "--episodes-per-setting", "1", "--eval-settings", "1", "--curve", ""]
+    env = {**os.environ, "HF_HUB_OFFLINE": "1", "PYTHONPATH": str(site), "PYTHONDONTWRITEBYTECODE": "1"}
+    proc = subprocess.run(cmd, cwd=elsewhere, capture_output=True, text=True, timeout=1200, env=env)
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-3000:]
+    assert "site/lerobot_policy_forge" in subprocess.run(
+        [sys.executable, "-c", "import lerobot_policy_forge; print(lerobot_policy_forge.__file__)"],
+        env=env, capture_output=True, text=True).stdout  # the copy was the one imported
+    assert sorted(p.relative_to(site) for p in site.rglob("*") if "__pycache__" not in p.parts) == before
+    out = elsewhere / "out"
+    assert (out / "results" / "benchmark_main.json").exists() and (out / "benchmark.md").exists()
+    assert (out / "figures" / "benchmark.png").exists()
+    assert sorted(p.name for p in elsewhere.iterdir()) == ["out"]  # nothing in the caller's folder either
+
+
+def test_learning_curve_verdicts(tmp_path):
+    from lerobot_policy_forge.curves import learning_curve
+
+    log = tmp_path / "train.log"
+    flat = "\n".join(f"step:{s} smpl:0 loss:{0.5 + 0.001 * (s % 3):.3f} grdn:1" for s in range(0, 1000, 20))
+    falling = "\n".join(f"step:{s} smpl:0 loss:{2.0 - 0.0015 * s:.3f} grdn:1" for s in range(0, 1000, 20))
+
+    def cells(k, n):
+        return [{"tool": "book", "setting": 1, "n": n, "successes": k}]
+    log.write_text(flat)
+    assert learning_curve({500: cells(10, 90), 1000: cells(30, 270)}, log)["verdict"] == "converged"
+    assert learning_curve({500: cells(10, 90), 1000: cells(90, 270)}, log)["verdict"] == "still rising"
+    log.write_text(falling)
+    c = learning_curve({500: cells(10, 90), 1000: cells(30, 270)}, log)
+    assert c["verdict"].startswith("not converged") and c["loss"]["relative_fall"] > 0.05
+
+
 def test_dp_normalises_the_initial_points():
     """LeRobot's diffusion has no normalisation entry for observation.environment_state (FeatureType ENV): DP_FLAGS
     gives it MIN_MAX, so DP sees the initial hitting and target points in [-1, 1], not as 0..image-side pixels."""
@@ -165,7 +233,10 @@ def test_bad_flags_are_one_line_errors(tmp_path):
                            (["--eval-settings", "4"], "--eval-settings: choose from"),
                            (["--table", "planner"], "--table planner needs --planner-dataset"),
                            (["--table", "planner", "--planner-dataset", str(tmp_path / "none")], "is not a LeRobotDataset"),
-                           (["--stage1-steps", "0"], "--stage1-steps must be >= 1")]:
+                           (["--stage1-steps", "0"], "--stage1-steps must be >= 1"),
+                           (["--seeds", "1,1"], "give distinct integers"),
+                           (["--seeds", "a"], "comma list of integers"),
+                           (["--curve", "1.5"], "fractions of --steps in (0, 1)")]:
         proc = subprocess.run([str(BIN / "forge-benchmark"), "--dataset", str(tmp_path), "--out", str(tmp_path / "o"),
                                *extra], capture_output=True, text=True, timeout=120)
         assert proc.returncode != 0 and message in proc.stderr.strip().splitlines()[-1], proc.stderr
@@ -222,3 +293,23 @@ def test_oracle_keypoints_are_the_same_seeds_mppi_demonstration():
     assert np.allclose(unseeded["keypoints_future"].reshape(8, 14), unseeded["keypoints"][None])
     with pytest.raises(ValueError, match=r"from the seed alone; reset options \['hit_index'\]"):
         env.reset(seed=1234, options={"hit_index": 3})
+
+
+def test_loss_curves_count_steps_past_lerobots_rounding_and_resumes(tmp_path):
+    """LeRobot logs "step:2K" for every step from 1500 to 2499: the steps are counted from log_freq, and a
+    resumed attempt restarts at its checkpoint, replacing what the killed attempt logged past it."""
+    from lerobot_policy_forge.figures import read_loss
+
+    def line(step, loss):
+        shown = f"{step}" if step < 1000 else f"{round(step / 1000)}K"
+        return f"INFO 2026-12-16 10:00:00 ot_train.py:1 step:{shown} smpl:1K ep:1 epch:1.00 loss:{loss} grdn:1.0"
+    first = ["$ forge-train --steps=3000 --log_freq=500", " 'log_freq': 500,"]
+    first += [line(s, s / 1000) for s in (500, 1000)] + ["INFO Checkpoint policy after step 1000"]
+    first += [line(s, 9.0) for s in (1500, 2000)]  # killed at 2000, after its checkpoint at 1000
+    again = ["$ forge-train --resume=true --config_path=x", " 'log_freq': 500,"]
+    again += [line(s, s / 1000) for s in (1500, 2000, 2500, 3000)]
+    log = tmp_path / "run.log"
+    log.write_text("\n".join(first + again))
+    steps, loss = read_loss(log)
+    assert steps.tolist() == [500, 1000, 1500, 2000, 2500, 3000]
+    assert loss.tolist() == [0.5, 1.0, 1.5, 2.0, 2.5, 3.0]

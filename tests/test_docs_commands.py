@@ -74,7 +74,7 @@ def tiny(cmd: str, sandbox: Path) -> list[str]:
     exe = args[0]
     if exe == "python":
         args[0] = sys.executable
-    elif exe in ("lerobot-train", "lerobot-eval", "forge-build-sim", "forge-convert-real", "forge-merge",
+    elif exe in ("lerobot-train", "forge-train", "lerobot-eval", "forge-build-sim", "forge-convert-real", "forge-merge",
                  "forge-visualize", "forge-benchmark", "forge-dataset-viz", "lerobot-dataset-viz", "torchrun"):
         args[0] = str(BIN / exe)
     if exe == "torchrun":  # torchrun [its flags] lerobot-train [flags]: the training command sized as below
@@ -84,7 +84,7 @@ def tiny(cmd: str, sandbox: Path) -> list[str]:
     if exe == "forge-build-sim":
         for flag, value in [("--tools", "hammer,book"), ("--settings", "1"), ("--episodes", "1"), ("--image-size", "32")]:
             args = set_flag(args, flag, value)
-    elif exe == "lerobot-train":
+    elif exe in ("lerobot-train", "forge-train"):
         args += LEROBOT_TRAIN
         if "--policy.type=diffusion" in args:
             # 32-px images: a 28-px crop leaves ResNet's last map 1 x 1, which BatchNorm cannot train on
@@ -101,6 +101,7 @@ def tiny(cmd: str, sandbox: Path) -> list[str]:
     elif exe == "forge-benchmark":
         for flag, value in [("--table", "main"), ("--methods", "fm"), ("--steps", "2"), ("--batch-size", "2"),
                             ("--episodes-per-setting", "1"), ("--eval-settings", "1"), ("--num-workers", "0"),
+                            ("--seeds", "1000"), ("--curve", ""),
                             ("--results-dir", "bench_results"), ("--docs", "bench.md"), ("--figure", "bench.png")]:
             args = set_flag(args, flag, value)
     elif args[:3] == [sys.executable, "-m", "forge_datasets.export_sim"]:
