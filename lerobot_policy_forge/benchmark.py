@@ -134,7 +134,11 @@ def seeded(run: Run, seed: int, args) -> Run:
     runs it needs (stage1, stage1_atm) are one run each, shared by every seed."""
     if seed == args.seeds[0]:
         return run
-    return Run(f"{run.name}_seed{seed}", run.data, run.flags, run.needs, seed)
+    return Run(seeded_name(run.name, seed, args), run.data, run.flags, run.needs, seed)
+
+
+def seeded_name(name: str, seed: int, args) -> str:
+    return name if seed == args.seeds[0] else f"{name}_seed{seed}"
 
 
 @dataclass
@@ -462,7 +466,7 @@ def budget(args) -> dict:
 def build_table(table: str, names: list[str], args, evaluated: dict[str, dict]) -> dict:
     ms = {n: evaluated[n] for n in names if n in evaluated}
     speed = {}
-    own = {seeded(Run(methods(args.out)[n].run, "", []), s, args).name for n in names for s in args.seeds}
+    own = {seeded_name(methods(args.out)[n].run, s, args) for n in names for s in args.seeds}
     for r in sorted(own | ({"stage1", "stage1_atm"} if table == "main" else set())):
         run_dir = args.out / "runs" / r
         if (run_dir / "benchmark_wall_s.json").exists():
