@@ -3,8 +3,8 @@
 `InMemoryLeRobotDataset(dataset)[i]` equals `dataset[i]` key for key (the same delta windows, padding
 masks, uint8 frames, image transforms and task string: tests/test_train.py checks it against LeRobot's
 reader); only the cost differs. LeRobot's reader answers each sample with ~10 Arrow row queries (the
-action chunk, the keypoint future, the history) and a video seek, ~5 ms per sample on one core here,
-which on a 2-core machine takes a core from the update. Held in memory a sample is a few tensor
+action chunk, the keypoint future, the history) and a video seek, which at batch 64 keeps a loader
+process busy on a core the update then lacks (2 cores here; docs/policy.md, "Training speed"). Held in memory a sample is a few tensor
 indexings. The whole dataset must fit: 64 x 64 RGB frames are 12 KiB each (11k frames: 140 MB).
 """
 
