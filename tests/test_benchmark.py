@@ -170,7 +170,7 @@ def test_outputs_go_under_out_never_beside_the_package(two_tools, tmp_path):
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-3000:]
     assert "site/lerobot_policy_forge" in subprocess.run(
         [sys.executable, "-c", "import lerobot_policy_forge; print(lerobot_policy_forge.__file__)"],
-        env=env, capture_output=True, text=True).stdout  # the copy was the one imported
+        cwd=elsewhere, env=env, capture_output=True, text=True).stdout  # the copy was the one imported
     assert sorted(p.relative_to(site) for p in site.rglob("*") if "__pycache__" not in p.parts) == before
     out = elsewhere / "out"
     assert (out / "results" / "benchmark_main.json").exists() and (out / "benchmark.md").exists()
