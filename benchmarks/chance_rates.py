@@ -25,7 +25,7 @@ from tqdm import tqdm
 
 from gym_toolhit import SETTINGS, TOOLS, ToolHitEnv
 from gym_toolhit.scripted import far_hit_index, run_strike
-from lerobot_policy_forge.stats import fmt, rate
+from lerobot_policy_forge.benchmark.stats import fmt, rate
 
 POLICIES = ("random", "random_closed", "open_gripper", "wrong_part", "designated")
 EVAL_SEED0 = 1_000_000_000  # forge-build-sim's seeds are < 10^9 (build_sim.group_seed)

@@ -4,6 +4,8 @@
     python benchmarks/mppi_speed.py --from-build outputs/toolhit.build   # summarise a real build's attempts
 
 Fresh mode plans `--attempts` episodes per tool and setting (camera off, as forge-build-sim plans).
+--from-build records the build by folder name, repo id, kept demos and a content hash (`build`; the
+finished dataset beside it as forge_datasets.dataset_format.dataset_identity), never by a local path.
 """
 
 from __future__ import annotations
@@ -18,8 +20,10 @@ from pathlib import Path
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 from forge_datasets.build_sim import group_seed  # noqa: E402
+from forge_datasets.dataset_format import content_sha256, dataset_identity  # noqa: E402
 from forge_datasets.mppi import MPPIConfig, MPPIPlanner, plan_episode  # noqa: E402
-from gym_toolhit import SETTINGS, TOOLS, ToolHitEnv  # noqa: E402
+from gym_toolhit import ToolHitEnv  # noqa: E402
+from lerobot_forge.spec import SETTINGS, TOOLS  # noqa: E402
 
 
 def fresh(attempts: int) -> list[dict]:
@@ -50,6 +54,21 @@ def from_build(work: Path) -> list[dict]:
     return out
 
 
+def build_identity(work: Path) -> dict:
+    """A forge-build-sim work folder (DIR.build) without its local path: folder name, repo id, kept demos,
+    attempts and the sha256 of its attempt files (seeds, actions, outcomes); the dataset DIR where it exists."""
+    manifest = work / "manifest.json"
+    m = json.loads(manifest.read_text()) if manifest.exists() else {}
+    attempts = sorted(work.glob("*_s*/attempt_*.json"))
+    kept = sum(json.loads(p.read_text())["success"] for p in attempts)
+    out = {"folder": work.name, "repo_id": m.get("repo_id"), "kept_demos": kept, "attempts": len(attempts),
+           "sha256": content_sha256(work, attempts)}
+    dataset = work.with_name(work.name.removesuffix(".build"))
+    if (dataset / "meta" / "info.json").exists():
+        out["dataset"] = dataset_identity(dataset)
+    return out
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--attempts", type=int, default=3, help="per tool and setting, fresh mode")
@@ -76,7 +95,8 @@ def main() -> None:
     total_s = sum(x["seconds"] for x in rows)
     kept = sum(x["success"] for x in rows)
     res = {
-        "mode": f"from-build {args.from_build}" if args.from_build else f"fresh, {args.attempts} per tool x setting",
+        "mode": "from-build" if args.from_build else f"fresh, {args.attempts} per tool x setting",
+        **({"build": build_identity(args.from_build)} if args.from_build else {}),
         "per_tool": per_tool,
         "attempts": len(rows), "success_rate": kept / len(rows), "planning_minutes": total_s / 60,
         "seconds_per_successful_demo": total_s / max(kept, 1),

@@ -34,9 +34,10 @@ import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
 from forge_datasets.convert_real import DEFAULT_MASK, MIN_MASK_PIXELS, RealConverter  # noqa: E402
+from forge_datasets.dataset_format import content_sha256  # noqa: E402
 from forge_datasets.export_sim import rigid_point_tracks  # noqa: E402
-from forge_datasets.keypoints2d import (DEFAULT_TRACKER, TRACKERS, LocalRigidTracker, make_mask, make_tracker,  # noqa: E402
-                                        tool_keypoints)
+from forge_datasets.tracking import (DEFAULT_TRACKER, TRACKERS, LocalRigidTracker, make_mask, make_tracker,  # noqa: E402
+                                     tool_keypoints)
 from forge_datasets.real_io import open_input, resolve_flip  # noqa: E402
 
 
@@ -169,7 +170,11 @@ def main() -> None:
                 print(f"{cam}/{name}: T={len(ep.frames)} mask IoU " + " ".join(f"{mk} {row[f'mask_iou_{mk}']:.2f}" for mk in MASKS)
                       + "; moving mean px: " + ", ".join(f"{m} {row[f'grabcut/{m}']['moving']}" for m in methods), flush=True)
     n_masks = len(MASKS)
-    result = {"recordings": str(a.recordings), "episodes": len(rows), "frames": frames_total,
+    files = [f for h5 in sorted(a.recordings.glob("robosuite_*.hdf5")) for f in (h5, h5.with_suffix(".truth.npz"))]
+    # the recordings by folder name, files and content hash: no local path in the results
+    recordings = {"folder": a.recordings.name, "files": [f.name for f in files], "episodes": len(rows),
+                  "sha256": content_sha256(a.recordings, files)}
+    result = {"recordings": recordings, "episodes": len(rows), "frames": frames_total,
               "tool_clicks_added": [r["recording"] for r in rows if r["tool_click"]],
               "machine": platform.processor() or platform.machine(), "cpus": os.cpu_count(), "default_tracker": DEFAULT_TRACKER,
               "mask_iou_mean": {mk: float(np.mean(v)) for mk, v in ious.items()},

@@ -1,17 +1,18 @@
 """End-to-end training speed of the benchmark's runs: lerobot-train (before) vs forge-train (after), one machine.
 
-    python benchmarks/training_speed.py --dataset /work/data/toolhit64 [--steps 150] [--out /tmp/speed]
+    python benchmarks/training_speed.py --dataset data/toolhit64 [--steps 150] [--out /tmp/speed]
                                         [--json benchmarks/results/training_speed.json]
 
 Each of the benchmark's runs (stage 1, forge's stage 2, fm, dp: the very flags `forge-benchmark` passes,
-`lerobot_policy_forge.benchmark.runs`) is trained --steps steps at batch 64 twice, one after the other
+`lerobot_policy_forge.benchmark.spec.runs`) is trained --steps steps at batch 64 twice, one after the other
 on the same machine with nothing else running: `before`, LeRobot's `lerobot-train` with one loader
 worker (the benchmark's trainer until this change); `after`, `forge-train` (the same loop with the dataset
 held in memory, no worker). From lerobot-train's own log lines after the first --log-freq window
 (warm-up): the mean update and data-wait seconds per step and the samples/s they give (batch / (update
 + data)), and samples/s from the log's wall clock. forge's stage 2 reads the `after` stage-1 checkpoint.
 --paper adds the paper preset's per-step time (ResNet18, width 512) on this machine, for the estimates
-in docs/benchmark.md. Prints a table and writes JSON.
+in docs/benchmark.md. Prints a table and writes JSON; the JSON names the datasets by folder name, repo id,
+episode count and content hash (forge_datasets.dataset_format.dataset_identity), never by a local path.
 """
 
 from __future__ import annotations
@@ -27,6 +28,17 @@ from datetime import datetime
 from pathlib import Path
 
 BIN = Path(sys.executable).parent
+
+
+def portable(argv: list[str]) -> list[str]:
+    """The command's arguments with every absolute path shown by its last component (no local folder)."""
+    out = []
+    for a in argv:
+        key, eq, value = a.partition("=") if a.startswith("--") and "=" in a else ("", "", a)
+        out.append(key + eq + (Path(value).name if os.path.isabs(value) else value))
+    return out
+
+
 LINE = re.compile(r"INFO (\d{4}-\d\d-\d\d \d\d:\d\d:\d\d) .*?step:(\S+) .*?updt_s:([0-9.]+) data_s:([0-9.]+)")
 
 
@@ -58,13 +70,14 @@ def main(argv=None) -> None:
     p.add_argument("--out", type=Path, default=Path("/tmp/forge_training_speed"))
     p.add_argument("--json", type=Path, default=Path(__file__).parent / "results" / "training_speed.json")
     args = p.parse_args(argv)
-    from lerobot_policy_forge.benchmark import runs
+    from forge_datasets.dataset_format import dataset_identity, read_splits, split_root
+    from lerobot_policy_forge.benchmark.spec import runs
 
     info = json.loads((args.dataset / "meta" / "info.json").read_text())
     side = info["features"]["observation.images.agentview"]["shape"][0]
-    seen = args.dataset.with_name(args.dataset.name + "_seen")
-    repo = json.loads((args.dataset / "meta" / "toolhit_splits.json").read_text()).get("split_datasets", {}) \
-        .get("seen", {}).get("repo_id", "local/x_seen").removesuffix("_seen")
+    split = read_splits(args.dataset).get("split_datasets", {}).get("seen", {})
+    seen = split.get("root", split_root(args.dataset, "seen"))
+    repo = split.get("repo_id", "local/x_seen").removesuffix("_seen")
     modes = {"before": ("lerobot-train", 1), "after": ("forge-train", 0)}
     results: dict = {}
     todo = [(m, mode, "cpu") for m in args.methods.split(",") for mode in ("before", "after")]
@@ -113,7 +126,8 @@ def main(argv=None) -> None:
                       f"{wall:>10} {sp:>8}")
     args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps({
-        "command": "python benchmarks/training_speed.py " + " ".join(argv if argv is not None else sys.argv[1:]),
+        "command": "python benchmarks/training_speed.py " + " ".join(portable(argv if argv is not None else sys.argv[1:])),
+        "dataset": dataset_identity(args.dataset, repo), "dataset_seen": dataset_identity(seen, f"{repo}_seen"),
         "machine": f"{platform.machine()} {os.cpu_count()} cores", "image_size": side, "batch_size": args.batch_size,
         "dataset_frames": info["total_frames"], "results": results}, indent=1))
     print(f"wrote {args.json}")

@@ -17,9 +17,8 @@ from pathlib import Path
 
 import imageio.v3 as iio
 
-from gym_toolhit import TOOLS
 from gym_toolhit.affordance import affordance_image
-from gym_toolhit.tools import task_description
+from lerobot_forge.spec import TOOLS, task_description
 
 
 task_string = task_description  # ToolHit's task string for a tool (the env's and the datasets')

@@ -23,7 +23,6 @@ Two phases, both resumable:
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import shutil
@@ -36,29 +35,28 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from gym_toolhit import SETTINGS, TOOLS, ToolHitEnv
-from gym_toolhit.toolhit import AGENT_POS_DIM, STATE_NAMES
+from gym_toolhit import ToolHitEnv
+from lerobot_forge.spec import (AGENT_POS_DIM, KEYPOINTS_FUTURE_IS_PAD, OBS_ENV_STATE, OBS_IMAGE, OBS_KEYPOINTS,
+                                OBS_KEYPOINTS_FUTURE, OBS_KEYPOINTS_VISIBLE, OBS_STATE, SEEN_TOOLS, SIM_BUILD_FORMAT,
+                                STATE_NAMES, TOOLS, UNSEEN_TOOLS)
 
-# HORIZON, KEYPOINT_NAMES, PAPER_URL: re-exported for the callers that import them from here
-from .dataset_format import (ACTION_FEATURE, BUILD_FORMAT, BUILD_META, ENV_STATE_FEATURE, HORIZON,  # noqa: F401
-                             KEYPOINT_NAMES, PAPER_URL, BuildError, check_resumable, future_keypoints,
-                             keypoint_features, paper_card, replace_dir, write_json_atomic)
+from .cli_args import check_sim_args, sim_parser
+from .dataset_format import (ACTION_FEATURE, BUILD_META, ENV_STATE_FEATURE, SPLITS_FILE, BuildError, check_resumable,
+                             future_keypoints, keypoint_features, paper_card, replace_dir, split_record, split_root,
+                             write_json_atomic)
 from .mppi import MPPIConfig, MPPIPlanner, plan_episode
 from .quiet import progress_bars_off, quiet
+from .sharded import build_sharded, shard_tools
 
-SEEN_TOOLS = ("hammer", "tobject", "pickaxe", "mustard")  # stage-2 (action) training tools, Sec. 4.1
-UNSEEN_TOOLS = ("scoop", "shoe", "book")  # held out (Sec. 4.1)
 SPLITS = {"seen": SEEN_TOOLS, "unseen": UNSEEN_TOOLS}  # written as DIR_seen, DIR_unseen
 
 
 def features(image_size: int) -> dict:
     return {
-        "observation.images.agentview": {
-            "dtype": "video", "shape": (image_size, image_size, 3), "names": ["height", "width", "channels"],
-        },
-        "observation.state": {"dtype": "float32", "shape": (AGENT_POS_DIM,), "names": STATE_NAMES},
+        OBS_IMAGE: {"dtype": "video", "shape": (image_size, image_size, 3), "names": ["height", "width", "channels"]},
+        OBS_STATE: {"dtype": "float32", "shape": (AGENT_POS_DIM,), "names": list(STATE_NAMES)},
         # the initial (first-frame) hitting and target points, pixels: what every method is told
-        "observation.environment_state": ENV_STATE_FEATURE,
+        OBS_ENV_STATE: ENV_STATE_FEATURE,
         **keypoint_features(),
         "action": ACTION_FEATURE,
         "tool_index": {"dtype": "int64", "shape": (1,), "names": None},  # index into TOOLS
@@ -70,11 +68,8 @@ def features(image_size: int) -> dict:
     }
 
 
-MAX_SEED_OFFSET = 90_000  # seeds of a tool and setting: 100000 from group_seed's base
-
-
 def group_seed(tool: str, setting: int, attempt: int) -> int:
-    """Deterministic, distinct seeds per tool, setting and attempt."""
+    """Deterministic, distinct seeds per tool, setting and attempt (--seed-offset <= cli_args.MAX_SEED_OFFSET)."""
     return (zlib.crc32(f"{tool}/{setting}".encode()) % 10_000) * 100_000 + attempt
 
 
@@ -88,10 +83,6 @@ def _read_attempts(group_dir: Path) -> list[dict]:
     return sorted(out, key=lambda a: a["attempt"])
 
 
-def split_root(root: Path, split: str) -> Path:
-    return root.with_name(f"{root.name}_{split}")
-
-
 class SimBuilder:
     def __init__(self, tools, settings, episodes, root, repo_id, image_size=128, max_attempts_factor=3,
                  mppi: MPPIConfig | None = None, splits: bool = True, seed_offset: int = 0):
@@ -100,6 +91,7 @@ class SimBuilder:
         self.work = self.root.with_name(self.root.name + ".build")
         self.tmp = self.root.with_name(self.root.name + ".tmp")
         self.repo_id, self.image_size = repo_id, int(image_size)
+        self.max_attempts_factor = max_attempts_factor
         self.max_attempts = max(1, int(max_attempts_factor * self.episodes))
         self.splits = splits  # False: no DIR_seen / DIR_unseen (a shard of a sharded build; the combined build has them)
         self.mppi = mppi or MPPIConfig()
@@ -109,12 +101,17 @@ class SimBuilder:
         # every field that changes what is built; the MPPI thread count only changes the speed
         # (mujoco.rollout is deterministic per sample), so it is recorded but not compared
         self.manifest = {
-            "format": BUILD_FORMAT, "repo_id": repo_id, "tools": self.tools, "settings": self.settings,
+            "format": SIM_BUILD_FORMAT, "repo_id": repo_id, "tools": self.tools, "settings": self.settings,
             "episodes": self.episodes, "image_size": self.image_size,
             "mppi": {k: v for k, v in asdict(self.mppi).items() if k not in ("stages", "nthread")},
         }
         if self.seed_offset:  # recorded only when set, so builds made before the option stay resumable
             self.manifest["seed_offset"] = self.seed_offset
+
+    def shard(self, tools, root) -> SimBuilder:
+        """The builder of one shard of this build (sharded.py): `tools`, into `root`, no split datasets."""
+        return SimBuilder(tools, self.settings, self.episodes, root, self.repo_id, self.image_size,
+                          self.max_attempts_factor, self.mppi, splits=False, seed_offset=self.seed_offset)
 
     # ------------------------------------------------------------------ checks
     def split_roots(self) -> dict[str, Path]:
@@ -133,7 +130,7 @@ class SimBuilder:
         """True if the dataset is already complete; raises BuildError on conflicting outputs."""
         done = check_resumable(self.work, self.root, self.manifest, "build", "forge-build-sim",
                                self.kept_work(), self.REUSABLE)
-        for name, path in self.split_roots().items():
+        for path in self.split_roots().values():
             if done and not (path / "meta" / "info.json").exists():
                 raise BuildError(f"{self.root} is complete but its split {path} is missing; delete {self.root} and "
                                  f"rerun the same command to reassemble (the MPPI attempts in {self.work} are kept)")
@@ -248,13 +245,14 @@ class SimBuilder:
         seen = [i for t in SEEN_TOOLS if t in ranges for i in range(*ranges[t])]
         (meta / "toolhit_episodes.jsonl").write_text("".join(json.dumps(e) + "\n" for e in episodes_meta))
         split_episodes = {name: [i for t in SPLITS[name] if t in ranges for i in range(*ranges[t])] for name in split_tmps}
-        (meta / "toolhit_splits.json").write_text(json.dumps({
+        (meta / SPLITS_FILE).write_text(json.dumps({
             "episode_ranges_per_tool": ranges,
             "stage1_keypoints_all_tools": list(range(len(episodes_meta))),
             "stage2_actions_seen_tools": seen,
             "seen_tools": [t for t in SEEN_TOOLS if t in ranges],
-            "split_datasets": {name: {"root": str(self.split_roots()[name]), "repo_id": f"{self.repo_id}_{name}",
-                                      "tools": [t for t in SPLITS[name] if t in ranges]} for name in split_tmps},
+            # each split's repo id and folder relative to DIR ("../DIR_seen"): no local absolute path
+            "split_datasets": {name: split_record(self.root, name, f"{self.repo_id}_{name}",
+                                                  [t for t in SPLITS[name] if t in ranges]) for name in split_tmps},
         }, indent=1))
         # the split datasets, by LeRobot's own tool: each gets its episodes' aggregated statistics
         if split_episodes:
@@ -291,13 +289,13 @@ class SimBuilder:
         tool_index = TOOLS.index(rec["tool"])
         for t, (o, action) in enumerate(frames):
             ds.add_frame({
-                "observation.images.agentview": o["pixels"]["agentview"],
-                "observation.state": o["agent_pos"],
-                "observation.environment_state": o["environment_state"],
-                "observation.keypoints": o["keypoints"].reshape(-1),
-                "observation.keypoints_visible": o["keypoints_visible"],
-                "observation.keypoints_future": future[t].reshape(-1),
-                "keypoints_future_is_pad": pad[t],
+                OBS_IMAGE: o["pixels"]["agentview"],
+                OBS_STATE: o["agent_pos"],
+                OBS_ENV_STATE: o["environment_state"],
+                OBS_KEYPOINTS: o["keypoints"].reshape(-1),
+                OBS_KEYPOINTS_VISIBLE: o["keypoints_visible"],
+                OBS_KEYPOINTS_FUTURE: future[t].reshape(-1),
+                KEYPOINTS_FUTURE_IS_PAD: pad[t],
                 "action": action,
                 "tool_index": np.array([tool_index]),
                 "setting": np.array([rec["setting"]]),
@@ -326,117 +324,41 @@ class SimBuilder:
 
 
 def dataset_card_kwargs(builder: SimBuilder) -> dict:
-    splits = json.loads((builder.root / "meta" / "toolhit_splits.json").read_text())
+    splits = json.loads((builder.root / "meta" / SPLITS_FILE).read_text())
     description = (
         "ToolHit: the simulated hitting benchmark of FORGE (Functional Reasoning and Grounded Execution). "
-        "A Franka Panda holds one of seven tools (hammer, tobject, pickaxe, mustard, scoop, shoe, book) and "
+        f"A Franka Panda holds one of seven tools ({', '.join(TOOLS)}) and "
         "strikes a red target cube with a designated hitting point; every episode has its own random target "
         "position and hitting point. Demonstrations were generated by a four-stage MPPI planner in MuJoCo "
         "(ToolHit-v0, package lerobot_policy_forge) and only successful ones are kept.\n\n"
-        "Features: `observation.images.agentview` (video), `observation.state` (joint pos/vel, grip pose, "
-        "fingers), `observation.environment_state` (4): the first frame's hitting and target points in pixels "
-        "(what every method is told), `observation.keypoints` (14) pixels, named: [hitting point, target point, "
-        "5 tool keypoints from mask + farthest point sampling] x (x, y), `observation.keypoints_visible` (7), "
-        "`observation.keypoints_future` (112): the next 8 keypoint frames, with `keypoints_future_is_pad`; "
+        f"Features: `{OBS_IMAGE}` (video), `{OBS_STATE}` (joint pos/vel, grip pose, "
+        f"fingers), `{OBS_ENV_STATE}` (4): the first frame's hitting and target points in pixels "
+        f"(what every method is told), `{OBS_KEYPOINTS}` (14) pixels, named: [hitting point, target point, "
+        f"5 tool keypoints from mask + farthest point sampling] x (x, y), `{OBS_KEYPOINTS_VISIBLE}` (7), "
+        f"`{OBS_KEYPOINTS_FUTURE}` (112): the next 8 keypoint frames, with `{KEYPOINTS_FUTURE_IS_PAD}`; "
         "`action` (7): end-effector delta position, delta rotation (axis-angle) and gripper in [-1, 1] at 20 Hz; "
         "per frame `tool_index`, `setting`, `hit_index`, `hit_point` (tool frame), `strike_pitch`, `target_pos`. "
         "The hitting point of every episode is sampled along the tool's boundary; a success is a downward strike "
         "with that point while the tool is held.\n\n"
-        f"Split (meta/toolhit_splits.json): stage 1 (keypoints, action-free) uses all episodes; stage 2 "
+        f"Split (meta/{SPLITS_FILE}): stage 1 (keypoints, action-free) uses all episodes; stage 2 "
         f"(actions) uses the seen tools {splits['seen_tools']}, episode ranges {splits['episode_ranges_per_tool']}."
     )
     return {"dataset_description": description, **paper_card()}
 
 
-def _parse_list(text: str, valid, kind: str, cast=str) -> list:
-    if text == "all":
-        return list(valid)
-    try:
-        items = [cast(x.strip()) for x in text.split(",") if x.strip()]
-    except ValueError as e:
-        raise BuildError(f"--{kind}: could not read {text!r}; give a comma list of {list(valid)} or 'all'") from e
-    bad = [x for x in items if x not in valid]
-    if bad or not items:
-        raise BuildError(f"--{kind}: unknown {bad or text!r}; choose from {list(valid)} or 'all'")
-    twice = sorted({x for x in items if items.count(x) > 1}, key=items.index)
-    if twice:
-        raise BuildError(f"--{kind}: {', '.join(map(str, twice))} given twice; list each once (it would be built twice "
-                         "from the same seeds)")
-    return items
-
-
 def main(argv: list[str] | None = None) -> None:
-    p = argparse.ArgumentParser(prog="forge-build-sim", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--tools", default="all", help="'all' or a comma list of tool names")
-    p.add_argument("--settings", default="1,2,3", help="comma list of settings (1..3) or 'all'")
-    p.add_argument("--episodes", type=int, default=30, help="successful demos per tool and setting")
-    p.add_argument("--root", type=Path, required=True, help="dataset folder (must not exist, or be this build's)")
-    p.add_argument("--repo-id", required=True, help="USER/NAME of the dataset")
-    p.add_argument("--image-size", type=int, default=128, help="agentview image size, pixels")
-    p.add_argument("--max-attempts-factor", type=float, default=3.0, help="attempts per demo before giving up")
-    p.add_argument("--seed-offset", type=int, default=0,
-                   help="start each tool and setting's seeds this far on (e.g. 50000: a held-out evaluation build "
-                        "whose episodes no default build holds)")
-    p.add_argument("--push-to-hub", action="store_true", help="upload the finished dataset with a dataset card")
-    p.add_argument("--private", action="store_true", help="with --push-to-hub: a private repository")
-    d = MPPIConfig()
-    p.add_argument("--mppi-samples", type=int, default=d.samples)
-    p.add_argument("--mppi-horizon", type=int, default=d.horizon)
-    p.add_argument("--mppi-temperature", type=float, default=d.temperature)
-    p.add_argument("--mppi-noise", type=float, default=d.noise)
-    p.add_argument("--mppi-threads", type=int, default=d.nthread,
-                   help="threads for MPPI's batched rollouts (speed only: the demos are the same)")
-    p.add_argument("--shards", type=int, default=1,
-                   help="plan and write in N shards (blocks of tools) on datatrove, then combine (docs/dataset.md)")
-    p.add_argument("--workers", type=int, default=1, help="with --shards: shards run at once (local executor)")
-    p.add_argument("--executor", default="local", choices=["local", "slurm"],
-                   help="with --shards: datatrove's LocalPipelineExecutor or SlurmPipelineExecutor")
-    p.add_argument("--slurm-partition", default=None, help="with --executor slurm: the partition")
-    p.add_argument("--slurm-time", default="24:00:00", help="with --executor slurm: each shard's time limit")
-    p.add_argument("--verbose", action="store_true", help="the libraries' own logs too (SVT-AV1, torchcodec, datasets)")
-    args = p.parse_args(argv)
+    args = sim_parser(__doc__, MPPIConfig()).parse_args(argv)
     quiet(args.verbose)
     try:
-        tools = _parse_list(args.tools, TOOLS, "tools")
-        settings = _parse_list(args.settings, SETTINGS, "settings", cast=int)
-        if args.episodes < 1:
-            raise BuildError("--episodes must be >= 1")
-        if not 16 <= args.image_size <= 2048:
-            raise BuildError(f"--image-size {args.image_size}: choose 16..2048 pixels")
-        if not (np.isfinite(args.max_attempts_factor) and args.max_attempts_factor >= 1):
-            raise BuildError(f"--max-attempts-factor {args.max_attempts_factor}: a finite number >= 1 (attempts per demo)")
-        parent = next((d for d in args.root.absolute().parents if d.exists()), None)
-        if args.root.exists() and not args.root.is_dir():
-            raise BuildError(f"--root {args.root} is a file; choose a folder")
-        if parent is None or not os.access(parent, os.W_OK | os.X_OK):
-            raise BuildError(f"--root {args.root}: cannot write in {parent}; choose a folder you can write to")
-        if "/" not in args.repo_id:
-            raise BuildError(f"--repo-id {args.repo_id!r}: use the form USER/NAME")
-        if min(args.mppi_samples, args.mppi_horizon) < 1 or args.mppi_temperature <= 0 or args.mppi_noise <= 0:
-            raise BuildError("--mppi-samples/--mppi-horizon must be >= 1 and --mppi-temperature/--mppi-noise > 0")
-        if not 0 <= args.seed_offset <= MAX_SEED_OFFSET:
-            raise BuildError(f"--seed-offset {args.seed_offset}: choose 0..{MAX_SEED_OFFSET} (each tool and setting has "
-                             "100000 seeds; the attempts run from the offset on)")
-        if args.seed_offset and args.seed_offset < args.max_attempts_factor * args.episodes:
-            raise BuildError(f"--seed-offset {args.seed_offset} overlaps the default build's first "
-                             f"{int(args.max_attempts_factor * args.episodes)} attempts; choose a larger offset (e.g. 50000)")
-        if args.mppi_threads < 1:
-            raise BuildError("--mppi-threads must be >= 1")
-        if args.shards < 1 or args.workers < 1:
-            raise BuildError(f"--shards {args.shards} / --workers {args.workers}: both must be >= 1")
-        if args.executor == "slurm" and not args.slurm_partition:
-            raise BuildError("--executor slurm needs --slurm-partition (the cluster partition to queue the shards on)")
+        check_sim_args(args)
         cfg = MPPIConfig(samples=args.mppi_samples, horizon=args.mppi_horizon, temperature=args.mppi_temperature,
                          noise=args.mppi_noise, nthread=args.mppi_threads)
-        b = SimBuilder(tools, settings, args.episodes, args.root, args.repo_id, args.image_size,
+        b = SimBuilder(args.tool_list, args.setting_list, args.episodes, args.root, args.repo_id, args.image_size,
                        args.max_attempts_factor, cfg, seed_offset=args.seed_offset)
         start = time.perf_counter()
         if b.check_outputs():
             print(f"{b.root} is already complete")
-        elif args.shards > 1:
-            from .sharded import build_sharded, shard_tools
-
+        elif args.shards > 1:  # sharded.py takes the builder; it never imports this module
             slurm = {"partition": args.slurm_partition, "time": args.slurm_time} if args.executor == "slurm" else None
             build_sharded(b, args.shards, args.executor, args.workers, slurm, verbose=args.verbose)
             blocks = shard_tools(b.tools, args.shards)

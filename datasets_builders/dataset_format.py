@@ -1,10 +1,13 @@
 """The dataset format both builders write (forge-build-sim, forge-convert-real) and the helpers they
-share: FORGE's feature layout, the future-keypoint windows, atomic writes and the resume rule. The
-builders, the merge and the readers import from here, so no builder depends on another.
+share: FORGE's feature layout, the future-keypoint windows, atomic writes, the resume rule, the split
+datasets' folders and a dataset's identity. The builders, the merge and the readers import from here,
+so no builder depends on another. The values (feature keys, names, sizes, the format version) are
+lerobot_forge.spec's; nothing here imports the simulator.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import shutil
@@ -12,21 +15,15 @@ from pathlib import Path
 
 import numpy as np
 
-from gym_toolhit.toolhit import ENV_STATE_DIM, N_KEYPOINTS
+from lerobot_forge.spec import (ACTION_NAMES, ENV_STATE_DIM, ENV_STATE_NAMES, HORIZON, KEYPOINT_NAMES,
+                                KEYPOINTS_FUTURE_IS_PAD, N_KEYPOINTS, OBS_KEYPOINTS, OBS_KEYPOINTS_FUTURE,
+                                OBS_KEYPOINTS_VISIBLE, PAPER_URL)
 
 from . import quiet as _quiet  # noqa: F401  (the quiet defaults: SVT-AV1's banner, torchcodec's traceback)
-
-HORIZON = 8  # H: future keypoint frames per sample (FORGE System 2's prediction window)
-
-BUILD_FORMAT = 2  # 2: boundary hitting points, strict scoring, flat keypoint features, split datasets
-PAPER_URL = "https://chuhaozhou99.github.io/FORGE/"
 
 
 class BuildError(RuntimeError):
     """A problem with the inputs or the output folders; the message says what to do."""
-
-
-KEYPOINT_NAMES = ["hit", "target"] + [f"tool{i}" for i in range(N_KEYPOINTS - 2)]
 
 
 def keypoint_features() -> dict:
@@ -36,21 +33,20 @@ def keypoint_features() -> dict:
     keypoints[2k:2k+2] = (x, y) of point k; keypoints_future[14h + 2k : 14h + 2k + 2] = point k at t+1+h."""
     xy = [f"{k}_{a}" for k in KEYPOINT_NAMES for a in "xy"]
     return {
-        "observation.keypoints": {"dtype": "float32", "shape": (2 * N_KEYPOINTS,), "names": xy},
-        "observation.keypoints_visible": {"dtype": "float32", "shape": (N_KEYPOINTS,), "names": KEYPOINT_NAMES},
-        "observation.keypoints_future": {
+        OBS_KEYPOINTS: {"dtype": "float32", "shape": (2 * N_KEYPOINTS,), "names": xy},
+        OBS_KEYPOINTS_VISIBLE: {"dtype": "float32", "shape": (N_KEYPOINTS,), "names": list(KEYPOINT_NAMES)},
+        OBS_KEYPOINTS_FUTURE: {
             "dtype": "float32", "shape": (HORIZON * N_KEYPOINTS * 2,),
             "names": [f"t{h + 1}_{n}" for h in range(HORIZON) for n in xy],
         },
         # not an observation.* key: a training mask, never normalised or fed to a policy as state
-        "keypoints_future_is_pad": {"dtype": "bool", "shape": (HORIZON,), "names": [f"t{h + 1}" for h in range(HORIZON)]},
+        KEYPOINTS_FUTURE_IS_PAD: {"dtype": "bool", "shape": (HORIZON,), "names": [f"t{h + 1}" for h in range(HORIZON)]},
     }
 
 
-ENV_STATE_FEATURE = {"dtype": "float32", "shape": (ENV_STATE_DIM,), "names": ["hit_x", "hit_y", "target_x", "target_y"]}
+ENV_STATE_FEATURE = {"dtype": "float32", "shape": (ENV_STATE_DIM,), "names": list(ENV_STATE_NAMES)}
+ACTION_FEATURE = {"dtype": "float32", "shape": (len(ACTION_NAMES),), "names": list(ACTION_NAMES)}
 
-
-ACTION_FEATURE = {"dtype": "float32", "shape": (7,), "names": ["dx", "dy", "dz", "rx", "ry", "rz", "gripper"]}
 
 def future_keypoints(keypoints: np.ndarray, horizon: int = HORIZON) -> tuple[np.ndarray, np.ndarray]:
     """keypoints (T, K, 2) -> future (T, H, K, 2) with future[t, h] = keypoints[t + 1 + h], and the pad
@@ -138,3 +134,59 @@ def paper_card() -> dict:
         "citation_bibtex": "@article{zhou2026forge,\n  title={FORGE: Towards Functional Tool-Use Generalization via "
                            "Keypoint Trajectory Reasoning},\n  author={Zhou, Chuhao and others}\n}",
     }
+
+
+# ---------------------------------------------------------------- split datasets and a dataset's identity
+SPLITS_FILE = "toolhit_splits.json"  # DIR/meta/toolhit_splits.json: forge-build-sim's split recipe
+
+
+def split_root(root: Path, split: str) -> Path:
+    """DIR_<split>: the folder of a split dataset of DIR, beside it (forge-build-sim writes DIR_seen, DIR_unseen)."""
+    root = Path(root)
+    return root.with_name(f"{root.name}_{split}")
+
+
+def split_record(root: Path, split: str, repo_id: str, tools) -> dict:
+    """A split dataset's entry in DIR's toolhit_splits.json: its repo id, tools and folder relative to DIR
+    ("../DIR_seen"), never the builder's absolute path, so a dataset reads the same after a move or a download."""
+    return {"path": f"../{split_root(root, split).name}", "repo_id": repo_id, "tools": list(tools)}
+
+
+def read_splits(root: Path) -> dict:
+    """DIR's toolhit_splits.json with each split dataset's folder resolved into "root" (a Path). New files
+    hold it relative to DIR ("path"); files written before hold the builder's absolute folder ("root"),
+    used as before where it exists, else DIR_<split> beside DIR (the datasets moved together)."""
+    root = Path(root)
+    splits = json.loads((root / "meta" / SPLITS_FILE).read_text())
+    for name, d in splits.get("split_datasets", {}).items():
+        if "path" in d:
+            d["root"] = Path(os.path.normpath(root / d["path"]))
+        elif "root" in d:
+            old = Path(d["root"])
+            d["root"] = old if old.exists() or not split_root(root, name).exists() else split_root(root, name)
+    return splits
+
+
+def content_sha256(base: Path, files) -> str:
+    """sha256 over `files` (under `base`) in sorted order, each as its path relative to `base`, a NUL, its bytes."""
+    h = hashlib.sha256()
+    for f in sorted(Path(x) for x in files):
+        h.update(f.relative_to(base).as_posix().encode() + b"\0")
+        with open(f, "rb") as fh:
+            for block in iter(lambda: fh.read(1 << 20), b""):
+                h.update(block)
+    return h.hexdigest()
+
+
+def dataset_identity(root: Path, repo_id: str | None = None) -> dict:
+    """What a benchmark records of the LeRobotDataset it ran on instead of a local path: its folder name,
+    repo id (`repo_id`, else meta/forge_build.json's), episode and frame counts, and the sha256 of
+    meta/info.json and meta/episodes/ (`content_sha256`), which any rebuild or edit changes."""
+    root = Path(root)
+    info = json.loads((root / "meta" / "info.json").read_text())
+    build = root / "meta" / BUILD_META
+    if repo_id is None and build.exists():
+        repo_id = json.loads(build.read_text()).get("repo_id")
+    files = [root / "meta" / "info.json", *(p for p in (root / "meta" / "episodes").rglob("*") if p.is_file())]
+    return {"folder": root.name, "repo_id": repo_id, "episodes": info["total_episodes"], "frames": info["total_frames"],
+            "sha256": content_sha256(root, files)}

@@ -23,11 +23,11 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from gym_toolhit import TOOLS, ToolHitEnv
+from gym_toolhit import ToolHitEnv
 from gym_toolhit.camera import focal_px
 from gym_toolhit.hitpoints import nearest_hit
 from gym_toolhit.scripted import ScriptedStriker
-from gym_toolhit.toolhit import STATE_NAMES
+from lerobot_forge.spec import ACTION_NAMES, AGENT_POS_DIM, OBS_IMAGE, OBS_STATE, STATE_NAMES, TOOLS
 
 from .real_io import FORMATS
 
@@ -266,17 +266,17 @@ def write_lerobot(root: Path, episodes: list[SimEpisode], repo_id: str = "local/
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     h, w = episodes[0].frames.shape[1:3]
+    image = f"{OBS_IMAGE.rpartition('.')[0]}.{camera}"  # observation.images.<camera>
     ds = LeRobotDataset.create(repo_id=repo_id, fps=episodes[0].fps, root=root, robot_type="panda", use_videos=True,
                                features={
-                                   f"observation.images.{camera}": {"dtype": "video", "shape": (h, w, 3),
-                                                                    "names": ["height", "width", "channels"]},
-                                   "observation.state": {"dtype": "float32", "shape": (23,), "names": STATE_NAMES},
-                                   "action": {"dtype": "float32", "shape": (7,), "names": None},
+                                   image: {"dtype": "video", "shape": (h, w, 3), "names": ["height", "width", "channels"]},
+                                   OBS_STATE: {"dtype": "float32", "shape": (AGENT_POS_DIM,), "names": list(STATE_NAMES)},
+                                   "action": {"dtype": "float32", "shape": (len(ACTION_NAMES),), "names": None},
                                })
     try:
         for e in episodes:
             for t in range(len(e.actions)):
-                ds.add_frame({f"observation.images.{camera}": e.frames[t], "observation.state": e.agent_pos[t],
+                ds.add_frame({image: e.frames[t], OBS_STATE: e.agent_pos[t],
                               "action": e.actions[t], "task": f"strike the target with the {e.tool}"})
             ds.save_episode()
     finally:

@@ -8,7 +8,8 @@ features are flat vectors). LeRobot's merge needs identical features, so first, 
 `modify_features`, each input loses the features that are not in every input (e.g. the simulator's
 `hit_index`, `target_pos`; noted) and gets `tool_index` remapped to one tool list (ToolHit's 7
 first, as the two builders write it) where its own list differs; then the merge, and our meta file
-`meta/forge_merge.json` (sources, tools, dropped features). Videos are copied, not re-encoded.
+`meta/forge_merge.json` (sources, each by its folder relative to ROOT and its repo id; tools; dropped
+features). Videos are copied, not re-encoded.
 
 Everything is written under `ROOT.tmp/` and the merged dataset is renamed to `ROOT` when finalized;
 a killed merge leaves no `ROOT` and is redone from the start by the same command.
@@ -25,9 +26,9 @@ from pathlib import Path
 
 import numpy as np
 
-from gym_toolhit import TOOLS
+from lerobot_forge.spec import SEEN_TOOLS, TOOLS
 
-from .dataset_format import BuildError
+from .dataset_format import BUILD_META, SPLITS_FILE, BuildError
 from .quiet import progress_bars_off, quiet
 
 # LeRobot's own per-frame columns, written by its writer itself
@@ -40,8 +41,14 @@ def _tools_of(root: Path) -> list[str]:
     return json.loads(real.read_text())["tools"] if real.exists() else list(TOOLS)
 
 
+def _repo_id_of(root: Path) -> str | None:
+    """an input's repo id, as its builder recorded it (meta/forge_build.json), else None"""
+    build = root / "meta" / BUILD_META
+    return json.loads(build.read_text()).get("repo_id") if build.exists() else None
+
+
 def _merge_toolhit_meta(inputs: list[Path], meta: Path) -> str:
-    """forge-build-sim's own meta files (toolhit_episodes.jsonl, toolhit_splits.json) for the merged dataset,
+    """forge-build-sim's own meta files (toolhit_episodes.jsonl, SPLITS_FILE) for the merged dataset,
     episodes renumbered in merge order, so the split recipe (forge-benchmark's splits, stage 1 / stage 2 episode
     lists) keeps working on merged per-tool builds. Written only when every input is a forge-build-sim build."""
     tables = []
@@ -60,10 +67,8 @@ def _merge_toolhit_meta(inputs: list[Path], meta: Path) -> str:
     if split_inline:
         return (f"not written: the episodes of {split_inline} are not contiguous in the merge order; list each tool's "
                 "inputs next to each other in --inputs")
-    from .build_sim import SEEN_TOOLS
-
     (meta / "toolhit_episodes.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
-    (meta / "toolhit_splits.json").write_text(json.dumps({
+    (meta / SPLITS_FILE).write_text(json.dumps({
         "episode_ranges_per_tool": {t: [eps[0], eps[-1] + 1] for t, eps in per_tool.items()},
         "stage1_keypoints_all_tools": list(range(len(rows))),
         "stage2_actions_seen_tools": [i for t in SEEN_TOOLS if t in per_tool for i in per_tool[t]],
@@ -128,7 +133,9 @@ def merge(inputs: list[Path], root: Path, repo_id: str) -> dict:
                 ds = modify_features(ds, add_features=add or None, remove_features=remove or None,
                                      output_dir=tmp / f"input_{n}", repo_id=f"{m.repo_id}_{n}")
         parts.append(ds)
-        sources.append({"root": str(Path(p).resolve()), "episodes": [start, start + m.total_episodes]})
+        # each input by its folder relative to the merged dataset and its repo id, never a local absolute path
+        sources.append({"path": Path(os.path.relpath(Path(p).resolve(), root.resolve())).as_posix(),
+                        "repo_id": _repo_id_of(Path(p)), "episodes": [start, start + m.total_episodes]})
         start += m.total_episodes
     out = tmp / "merged"
     with progress_bars_off():
@@ -156,8 +163,8 @@ def main(argv: list[str] | None = None) -> None:
         if "/" not in args.repo_id:
             raise BuildError(f"--repo-id {args.repo_id!r}: use the form USER/NAME")
         s = merge(inputs, args.root, args.repo_id)
-        for src in s["sources"]:
-            print(f"  {src['root']}: episodes {src['episodes'][0]}..{src['episodes'][1] - 1}")
+        for given, src in zip(inputs, s["sources"], strict=True):
+            print(f"  {given}: episodes {src['episodes'][0]}..{src['episodes'][1] - 1}")
         if s["dropped_features"]:
             print(f"dropped (not in every input): {', '.join(s['dropped_features'])}")
         print(f"dataset: {args.root} (LeRobotDataset('{args.repo_id}', root='{args.root}'))")

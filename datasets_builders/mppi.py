@@ -19,7 +19,7 @@ import numpy as np
 from mujoco import rollout
 
 from gym_toolhit import ToolHitEnv
-from gym_toolhit.toolhit import rotation_error
+from gym_toolhit.kinematics import rotation_error
 
 
 @dataclass(frozen=True)

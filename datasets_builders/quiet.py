@@ -7,8 +7,13 @@ What is silenced, and how:
     `SVT_LOG=1` (errors only) unless the caller set SVT_LOG itself;
   * LeRobot warns with torchcodec's whole loading traceback (~110 lines) every time a dataset opens on a
     machine without FFmpeg's shared libraries: one line, once, saying how to get the faster decoder;
-  * FFmpeg's (PyAV's) informational lines, e.g. "Starting second pass: moving the moov atom" for every MP4:
-    PyAV's log level set to errors;
+  * FFmpeg's (PyAV's) informational lines, e.g. "[mp4 @ 0x...] Starting second pass: moving the moov atom
+    to the beginning of the file", which FFmpeg's mov muxer logs at INFO for every `movflags=faststart` file
+    LeRobot writes (`concatenate_video_files`: each episode's video appended to the chunk's, so once per
+    saved episode but the first). PyAV's log level is set to errors, and FFmpeg's own level to warnings:
+    LeRobot's encoders call `av.logging.restore_default_callback()` after each video, which hands the
+    logs back to FFmpeg's default callback, printing to stderr at FFmpeg's own level (INFO by default);
+    at WARNING that callback drops the INFO lines and still prints FFmpeg's warnings and errors;
   * the datasets library's `Map:` bar of every saved episode: LeRobot's own `SuppressProgressBars`
     (`progress_bars_off()` below), used around each save by the builders.
 """
@@ -61,6 +66,8 @@ def quiet(verbose: bool = False) -> None:
         import av.logging
 
         av.logging.set_level(av.logging.INFO if verbose else av.logging.ERROR)
+        # what FFmpeg's default callback prints once LeRobot restored it (FFmpeg's default: INFO)
+        av.logging.set_libav_level(av.logging.INFO if verbose else av.logging.WARNING)
     except ImportError:  # PyAV comes with LeRobot; without it there is no FFmpeg log to quiet
         pass
     logger = logging.getLogger("lerobot.utils.import_utils")

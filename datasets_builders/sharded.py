@@ -6,13 +6,14 @@
 
 A shard is a contiguous block of tools of the serial order (each with all its settings): shard k plans
 and writes its tools' episodes with the serial builder into DIR.shards/shard_k (its own resumable
-`.build` of MPPI attempts beside it; the seeds are the serial build's, `group_seed`). datatrove runs the
-shards (LeRobot's own engine for porting large datasets: `LocalPipelineExecutor` here,
-`SlurmPipelineExecutor` on a cluster) and records finished ones in DIR.shards/logs, so a rerun after a
-kill redoes only the unfinished shards, and those from their last kept attempt. Then LeRobot's
-`aggregate_datasets` joins the shards in order into DIR, and the serial builder's own finish step
-writes FORGE's meta files (`toolhit_episodes.jsonl`, `toolhit_splits.json`) and the DIR_seen /
-DIR_unseen splits: the result equals the serial build episode for episode
+`.build` of MPPI attempts beside it; the seeds are the serial build's, `group_seed`). The builder is an
+argument (`SimBuilder.shard` makes each shard's): this module never imports build_sim, whose `main`
+dispatches here for `--shards`. datatrove runs the shards (LeRobot's own engine for porting large
+datasets: `LocalPipelineExecutor` here, `SlurmPipelineExecutor` on a cluster) and records finished ones
+in DIR.shards/logs, so a rerun after a kill redoes only the unfinished shards, and those from their last
+kept attempt. Then LeRobot's `aggregate_datasets` joins the shards in order into DIR, and the serial
+builder's own finish step writes FORGE's meta files (`toolhit_episodes.jsonl`, `toolhit_splits.json`)
+and the DIR_seen / DIR_unseen splits: the result equals the serial build episode for episode
 (tests/datasets_builders/test_sharded.py). Shards that overlap (a tool in two of them, a seed twice)
 are refused.
 """
@@ -42,23 +43,20 @@ def shard_root(root: Path, k: int) -> Path:
     return Path(root).with_name(Path(root).name + ".shards") / f"shard_{k:03d}"
 
 
-def build_shard(spec: dict, k: int) -> Path:
-    """Plans and writes shard k of `spec` (SimBuilder's arguments): the serial builder on its tools, no splits."""
-    from .build_sim import SimBuilder
+def build_shard(builder, shards: int, k: int, verbose: bool = False) -> Path:
+    """Plans and writes shard k of `builder`'s build: `builder.shard(tools, root)`, the serial builder on the
+    shard's tools into its own folder, without split datasets (this module never imports the builder)."""
     from .quiet import quiet
 
-    quiet(spec.get("verbose", False))
-    tools = shard_tools(spec["tools"], spec["shards"])[k]
-    b = SimBuilder(tools, spec["settings"], spec["episodes"], shard_root(spec["root"], k), spec["repo_id"],
-                   spec["image_size"], spec["max_attempts_factor"], spec["mppi"], splits=False,
-                   seed_offset=spec.get("seed_offset", 0))
+    quiet(verbose)
+    b = builder.shard(shard_tools(builder.tools, shards)[k], shard_root(builder.root, k))
     if not b.check_outputs():
         b.plan()
         b.assemble()
     return b.root
 
 
-def _datatrove_step(spec: dict):
+def _datatrove_step(builder, shards: int, verbose: bool):
     from datatrove.pipeline.base import PipelineStep
 
     class BuildShard(PipelineStep):
@@ -68,42 +66,44 @@ def _datatrove_step(spec: dict):
         type = "ToolHit"
 
         def run(self, data=None, rank: int = 0, world_size: int = 1):
-            build_shard(spec, rank)
+            build_shard(builder, shards, rank, verbose)
             yield from data or []
 
     return BuildShard()
 
 
-def run_shards(spec: dict, executor: str = "local", workers: int = 1, slurm: dict | None = None) -> list[Path]:
-    """Runs every shard on datatrove (each task a shard; finished tasks are skipped on a rerun)."""
+def run_shards(builder, shards: int, executor: str = "local", workers: int = 1, slurm: dict | None = None,
+               verbose: bool = False) -> list[Path]:
+    """Runs every shard of `builder`'s build on datatrove (each task a shard; finished tasks are skipped on a rerun)."""
     try:
         import datatrove  # noqa: F401
     except ImportError:
         raise BuildError("--shards needs datatrove: pip install 'lerobot_policy_forge[scale]' (or pip install "
                          "datatrove)") from None
-    n = len(shard_tools(spec["tools"], spec["shards"]))
-    if not spec.get("verbose"):  # datatrove logs every task's pipeline and stats through loguru: warnings only
+    n = len(shard_tools(builder.tools, shards))
+    if not verbose:  # datatrove logs every task's pipeline and stats through loguru: warnings only
         import sys
 
         from loguru import logger
 
         logger.remove()
         logger.add(sys.stderr, level="WARNING")
-    logs = Path(spec["root"]).with_name(Path(spec["root"]).name + ".shards") / "logs"
+    logs = Path(builder.root).with_name(Path(builder.root).name + ".shards") / "logs"
+    step = _datatrove_step(builder, shards, verbose)
     if executor == "local":
         from datatrove.executor import LocalPipelineExecutor
 
-        ex = LocalPipelineExecutor(pipeline=[_datatrove_step(spec)], tasks=n, workers=workers,
-                                   logging_dir=str(logs), start_method="spawn")
+        ex = LocalPipelineExecutor(pipeline=[step], tasks=n, workers=workers, logging_dir=str(logs),
+                                   start_method="spawn")
     elif executor == "slurm":
         from datatrove.executor import SlurmPipelineExecutor
 
-        ex = SlurmPipelineExecutor(pipeline=[_datatrove_step(spec)], tasks=n, logging_dir=str(logs),
-                                   job_name="forge-build-sim", **(slurm or {}))
+        ex = SlurmPipelineExecutor(pipeline=[step], tasks=n, logging_dir=str(logs), job_name="forge-build-sim",
+                                   **(slurm or {}))
     else:
         raise BuildError(f"--executor {executor!r}: choose local or slurm")
     ex.run()
-    roots = [shard_root(spec["root"], k) for k in range(n)]
+    roots = [shard_root(builder.root, k) for k in range(n)]
     unfinished = [str(r) for r in roots if not (r / "meta" / "info.json").exists()]
     if unfinished:
         raise BuildError(f"shards {unfinished} did not finish (see {logs}); rerun the same command to continue them")
@@ -153,12 +153,9 @@ def combine(shards: list[Path], builder) -> None:
 
 def build_sharded(builder, shards: int, executor: str = "local", workers: int = 1, slurm: dict | None = None,
                   verbose: bool = False, keep_shards: bool = False) -> None:
-    """The whole sharded build of `builder` (a SimBuilder): shards on datatrove, then combine."""
-    spec = {"tools": builder.tools, "settings": builder.settings, "episodes": builder.episodes,
-            "root": str(builder.root), "repo_id": builder.repo_id, "image_size": builder.image_size,
-            "max_attempts_factor": builder.max_attempts / builder.episodes, "mppi": builder.mppi,
-            "shards": shards, "verbose": verbose, "seed_offset": builder.seed_offset}
-    roots = run_shards(spec, executor, workers, slurm)
+    """The whole sharded build of `builder` (a build_sim.SimBuilder, or anything with its tools, root, work, tmp,
+    repo_id, manifest, shard(), clear_stale() and finish()): shards on datatrove, then combine."""
+    roots = run_shards(builder, shards, executor, workers, slurm, verbose)
     combine(roots, builder)
     if not keep_shards:
         shutil.rmtree(Path(builder.root).with_name(Path(builder.root).name + ".shards"))

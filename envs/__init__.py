@@ -6,8 +6,11 @@
 
 from gymnasium.envs.registration import register, registry
 
-from .toolhit import SETTINGS, ToolHitEnv, default_config
-from .tools import TOOL_SPECS, TOOLS
+from lerobot_forge.spec import SETTINGS, TOOLS
+
+from .config import default_config
+from .toolhit import ToolHitEnv
+from .tools import TOOL_SPECS
 
 ENV_ID = "gym_toolhit/ToolHit-v0"
 

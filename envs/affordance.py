@@ -3,7 +3,7 @@ point and its hitting region, the time-invariant condition of the representation
 
 The paper annotates 7 photographs by hand. Here each is drawn from the tool's own geometry, the
 side view the camera sees when the tool is held level: every geom's silhouette in the tool's x-z
-plane (`hitpoints._geom_outline`) in the geom's colour on white, the strikable boundary (the rows of
+plane (`hitpoints.geom_outline`) in the geom's colour on white, the strikable boundary (the rows of
 `hitpoints.boundary_table`, where any episode's hitting point lies) in red and the grasp centre as
 a green disc. x right, z up, scaled so the tool fills 90 % of the image.
 """
@@ -13,7 +13,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from .hitpoints import _geom_outline, boundary_table
+from .hitpoints import geom_outline, boundary_table
 from .tools import TOOL_SPECS
 
 HIT_RGB = (230, 20, 20)
@@ -25,7 +25,7 @@ def affordance_image(tool: str, size: int = 128) -> np.ndarray:
     if tool not in TOOL_SPECS:
         raise ValueError(f"unknown tool {tool!r}; choose from {list(TOOL_SPECS)}")
     spec = TOOL_SPECS[tool]
-    outlines = [_geom_outline(g) for g in spec.geoms]
+    outlines = [geom_outline(g) for g in spec.geoms]
     table = boundary_table(spec)
     pts = np.concatenate([*outlines, np.zeros((1, 2))])
     lo, hi = pts.min(0), pts.max(0)

@@ -1,4 +1,4 @@
-"""Pinhole geometry of a MuJoCo camera: world points -> pixels, pixels -> rays, and farthest point sampling.
+"""Pinhole geometry of a MuJoCo camera: world points -> pixels and pixels -> rays.
 
 Pixel convention everywhere: `(x, y)` with x to the right and y down, in pixels of an (H, W) image,
 the centre of the top-left pixel at (0.5, 0.5) (so the image centre is (W/2, H/2)).
@@ -38,17 +38,3 @@ def pixel_ray(
     d_cam = np.array([(pixel[0] - width / 2.0) / f, -(pixel[1] - height / 2.0) / f, -1.0])
     d = data.cam_xmat[cam_id].reshape(3, 3) @ d_cam
     return data.cam_xpos[cam_id].copy(), d / np.linalg.norm(d)
-
-
-def farthest_point_sampling(candidates: np.ndarray, seed: np.ndarray, n: int) -> np.ndarray:
-    """Indices of `n` points of `candidates` (M, 2) chosen by farthest point sampling, the first
-    chosen being the one farthest from `seed` (2,) (the hitting point, as in the paper, Appx. A.1)."""
-    if len(candidates) < n:
-        raise ValueError(f"need at least {n} mask pixels for farthest point sampling, got {len(candidates)}")
-    dist = np.linalg.norm(candidates - seed, axis=1)
-    chosen: list[int] = []
-    for _ in range(n):
-        i = int(np.argmax(dist))
-        chosen.append(i)
-        dist = np.minimum(dist, np.linalg.norm(candidates - candidates[i], axis=1))
-    return np.array(chosen)

@@ -30,7 +30,7 @@ CORNER_RADIUS = 0.005  # m, the rounding radius that weights the corners in the 
 ON_SURFACE_TOL = 5e-4  # m
 
 
-def _geom_outline(g) -> np.ndarray:
+def geom_outline(g) -> np.ndarray:
     """The geom's silhouette in the tool's x-z plane, counter-clockwise (N, 2)."""
     if g.type == "box":
         hx, _, hz = g.size
@@ -97,7 +97,7 @@ def boundary_table(spec: ToolSpec) -> np.ndarray:
 
 
 def _build_table(spec: ToolSpec) -> np.ndarray:
-    outlines = [_geom_outline(g) for g in spec.geoms]
+    outlines = [geom_outline(g) for g in spec.geoms]
     hull = _convex_hull(np.concatenate(outlines))
     rows = []
     n_v = len(hull)

@@ -8,10 +8,10 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from .camera import farthest_point_sampling, pixel_ray, project
+from lerobot_forge.keypoint_sampling import farthest_point_sampling
+from lerobot_forge.spec import N_KEYPOINTS, N_TOOL_KEYPOINTS
 
-N_KEYPOINTS = 7
-N_TOOL_KEYPOINTS = 5
+from .camera import pixel_ray, project
 
 
 def choose_tool_keypoints(env) -> np.ndarray:

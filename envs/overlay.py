@@ -8,8 +8,10 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from lerobot_forge.spec import N_TOOL_KEYPOINTS
+
 HIT, TARGET, TOOL = (30, 60, 255), (255, 40, 40), (40, 220, 60)
-COLOURS = [HIT, TARGET] + [TOOL] * 5
+COLOURS = [HIT, TARGET] + [TOOL] * N_TOOL_KEYPOINTS  # one per keypoint, in lerobot_forge.spec.KEYPOINT_NAMES order
 
 
 def to_visualization_pixels(points: np.ndarray, obs_hw: tuple[int, int], vis_hw: tuple[int, int]) -> np.ndarray:

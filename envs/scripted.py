@@ -6,7 +6,8 @@ from __future__ import annotations
 import numpy as np
 
 from .hitpoints import hit_point_local
-from .toolhit import ToolHitEnv, rotation_error
+from .kinematics import rotation_error
+from .toolhit import ToolHitEnv
 
 
 class ScriptedStriker:

@@ -28,68 +28,28 @@ import mujoco
 import numpy as np
 from gymnasium import spaces
 
+# the task's constants are lerobot_forge.spec's (re-exported: gym_toolhit.toolhit.STATE_NAMES and the like)
+from lerobot_forge.spec import (  # noqa: F401
+    AGENT_POS_DIM,
+    ENV_STATE_DIM,
+    N_KEYPOINTS,
+    N_TOOL_KEYPOINTS,
+    SETTINGS,
+    STATE_NAMES,
+    TOOLS,
+    task_description,
+)
+
 from . import keypoints as kp
-from .camera import project
-from .hitpoints import boundary_table, hit_point_local, sample_hit
-from .keypoints import N_KEYPOINTS, N_TOOL_KEYPOINTS
+from . import kinematics as kin
+from . import start
+from .config import check_args, default_config
+from .hitpoints import boundary_table, hit_point_local
+from .rendering import CameraViews, visualization_frame
 from .scene import GROUP_PANDA_COLLISION, GROUP_PANDA_VISUAL, GROUP_SCENE, build_model
-from .scoring import RULES, StrikeJudge
-from .tools import TOOL_SPECS, TOOLS, task_description
-
-SETTINGS = (1, 2, 3)
-AGENT_POS_DIM = 23
-# the names of agent_pos's numbers (observation.state's `names` in every FORGE dataset)
-STATE_NAMES = ([f"joint{i}_pos" for i in range(1, 8)] + [f"joint{i}_vel" for i in range(1, 8)]
-               + ["grip_x", "grip_y", "grip_z", "grip_qw", "grip_qx", "grip_qy", "grip_qz", "finger_left", "finger_right"])
-assert len(STATE_NAMES) == AGENT_POS_DIM
-ENV_STATE_DIM = 4  # environment_state: first-frame hitting and target points, pixels
-ARM_HOME = np.array([0.0, 0.2, 0.0, -2.2, 0.0, 0.85, 0.785])  # IK seed, radians
-
-
-def default_config() -> dict[str, Any]:
-    """Control, physics and task constants (units in the keys' comments)."""
-    return {
-        "ctrl_dt": 0.05,  # s, 20 Hz as robomimic
-        "sim_dt": 0.002,  # s, MuJoCo timestep (xmls/scene.xml)
-        "episode_length": 200,  # control steps (10 s)
-        "action_scale": {"pos": 0.05, "rot": 0.5},  # m and rad per step at |action| = 1 (OSC_POSE output_max)
-        "ik_damping": 0.05,  # damped least squares lambda
-        "ik_nullspace_gain": 0.2,  # pull towards the setting's start posture in the Jacobian null space
-        # m, in the tool's x-z plane: contacts this close to the designated hitting point are its part's (a
-        # flat face centred on the 5 cm cube touches its top within 3.5 cm)
-        "success_radius": 0.04,
-        "over_cube_margin": 0.01,  # m: at a strike the hitting point is over the cube's top face, +- this
-        "strike_speed": 0.05,  # m/s, the hitting point must move down at least this fast at contact
-        "top_face_tolerance": 0.005,  # m, the contact must lie this close to the cube's top face
-        "drop_steps": 3,  # control steps without finger contact before the tool counts as dropped
-        "substep_checks": 5,  # contact checks per control step (every 5 physics steps)
-        "start_clearance": 0.12,  # m, lowest tool point above the table at reset
-        "target_region": {"x": (0.42, 0.62), "y": (-0.2, 0.2)},  # m, target cube centre on the table
-        "target_half_size": 0.025,  # m
-    }
-
-
-# The three initial configurations of every tool (docs/env.md): where the hand starts, which way the
-# tool points (heading of its long axis about world z) and how it is held (grasp pitch of the tool
-# between the fingers, about the finger axis).
-SETTING_POSES = {
-    1: {"grip_xy": (0.50, -0.10), "heading_deg": 90.0, "grasp_pitch_deg": 0.0},
-    2: {"grip_xy": (0.46, 0.12), "heading_deg": -90.0, "grasp_pitch_deg": 15.0},
-    3: {"grip_xy": (0.56, -0.02), "heading_deg": 60.0, "grasp_pitch_deg": -15.0},
-}
-
-
-def _rot_z(a: float) -> np.ndarray:
-    c, s = np.cos(a), np.sin(a)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-
-
-def _rot_y(a: float) -> np.ndarray:
-    c, s = np.cos(a), np.sin(a)
-    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
-
-
-_FLIP = np.diag([1.0, -1.0, -1.0])  # grip-site frame <-> tool frame (z down vs z up, y mirrored)
+from .scoring import StrikeJudge
+from .state import restore, snapshot
+from .tools import TOOL_SPECS
 
 
 class ToolHitEnv(gym.Env):
@@ -109,27 +69,14 @@ class ToolHitEnv(gym.Env):
         visualization_height: int = 256,
         visualization_width: int = 256,
     ):
-        if not isinstance(tool, str) or tool not in TOOL_SPECS:
-            raise ValueError(f"unknown tool {tool!r}: choose one of {', '.join(TOOLS)}")
-        if isinstance(setting, bool) or not isinstance(setting, (int, np.integer)) or setting not in SETTINGS:
-            raise ValueError(f"unknown setting {setting!r}: choose one of {', '.join(map(str, SETTINGS))}")
-        if obs_type not in ("pixels_agent_pos", "agent_pos"):
-            raise ValueError(f"unknown obs_type {obs_type!r}: choose 'pixels_agent_pos' or 'agent_pos'")
-        if render_mode not in (None, "rgb_array"):
-            raise ValueError(f"unknown render_mode {render_mode!r}: ToolHit renders only 'rgb_array'")
-        if observation_height < 16 or observation_width < 16:
-            raise ValueError("observation_height and observation_width must be >= 16 pixels")
-        if visualization_height < 16 or visualization_width < 16:
-            raise ValueError("visualization_height and visualization_width must be >= 16 pixels")
+        check_args(tool, setting, obs_type, render_mode, observation_height, observation_width,
+                   visualization_height, visualization_width, success_rule)
         self._init_kwargs = dict(
             tool=tool, setting=setting, obs_type=obs_type, observation_height=observation_height,
             observation_width=observation_width, render_mode=render_mode, visual_meshes=visual_meshes,
             max_episode_steps=max_episode_steps, success_rule=success_rule,
             visualization_height=visualization_height, visualization_width=visualization_width,
         )
-        if success_rule not in RULES:
-            raise ValueError(f"unknown success_rule {success_rule!r}: choose one of {', '.join(RULES)} "
-                             "('strict' is the paper's scoring)")
         self.cfg = default_config()
         self.tool = tool
         self.setting = int(setting)
@@ -160,11 +107,11 @@ class ToolHitEnv(gym.Env):
         self._scene_option.geomgroup[GROUP_SCENE] = 1
         self._scene_option.geomgroup[GROUP_PANDA_VISUAL if visual_meshes else GROUP_PANDA_COLLISION] = 1
         self._ray_groups = np.array(self._scene_option.geomgroup, dtype=np.uint8)
-        self._renderer: mujoco.Renderer | None = None
-        self._vis_renderer: mujoco.Renderer | None = None
+        self._camera = CameraViews(self.model, self.cam_id, self._scene_option, (self.height, self.width),
+                                   (self.vis_height, self.vis_width))
         self.judge = StrikeJudge(self._is_tool_geom, self.pad_geoms, self.target_geom, self.cfg, success_rule)
         self.hit_table = boundary_table(self.spec_tool)  # rows [x, z, strike pitch, weight], tool frame
-        self._start_q, self._tool_in_site = self._start_configuration()
+        self._start_q, self._tool_in_site = start.start_configuration(self)
 
         self.action_space = spaces.Box(-1.0, 1.0, shape=(7,), dtype=np.float32)
         obs_spaces: dict[str, spaces.Space] = {
@@ -216,68 +163,16 @@ class ToolHitEnv(gym.Env):
         self.tool_qadr = int(m.jnt_qposadr[tj])
         self.tool_dofadr = int(m.jnt_dofadr[tj])
 
-    # ------------------------------------------------------------------ start pose (IK, deterministic)
-    def _start_configuration(self) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray]]:
-        pose = SETTING_POSES[self.setting]
-        heading = np.deg2rad(pose["heading_deg"])
-        r_site = _rot_z(heading) @ _FLIP  # hand vertical, fingers across the tool
-        # tool in the grip-site frame: mirrored axes, then pitched about the finger axis
-        r_tool_in_site = _FLIP @ _rot_y(np.deg2rad(pose["grasp_pitch_deg"]))
-        pts = self.spec_tool.surface_samples() @ r_tool_in_site.T  # in the site frame, z down
-        depth = float(pts[:, 2].max())  # how far the tool reaches below the grip site
-        goal_pos = np.array([*pose["grip_xy"], depth + self.cfg["start_clearance"]])
-        q = self._solve_ik(goal_pos, r_site, ARM_HOME.copy())
-        return q, (np.zeros(3), r_tool_in_site)
-
-    def _solve_ik(self, pos: np.ndarray, rot: np.ndarray, q: np.ndarray, iters: int = 300) -> np.ndarray:
-        m, d = self.model, mujoco.MjData(self.model)
-        jac_p, jac_r = np.zeros((3, m.nv)), np.zeros((3, m.nv))
-        for _ in range(iters):
-            d.qpos[self.arm_qadr] = q
-            mujoco.mj_kinematics(m, d)
-            mujoco.mj_comPos(m, d)
-            err = np.concatenate([pos - d.site_xpos[self.grip_site], rotation_error(rot, d.site_xmat[self.grip_site])])
-            if np.linalg.norm(err) < 1e-6:
-                break
-            mujoco.mj_jacSite(m, d, jac_p, jac_r, self.grip_site)
-            j = np.vstack([jac_p, jac_r])[:, self.arm_dofadr]
-            dq = j.T @ np.linalg.solve(j @ j.T + 1e-4 * np.eye(6), err)
-            q = np.clip(q + dq, self.arm_range[:, 0], self.arm_range[:, 1])
-        if np.linalg.norm(err) > 1e-3:
-            raise RuntimeError(f"IK did not reach the start pose of setting {self.setting} (error {err})")
-        return q
-
     # ------------------------------------------------------------------ gym API
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
         m, d, cfg = self.model, self.data, self.cfg
         mujoco.mj_resetData(m, d)
-        region = cfg["target_region"]
-        target_xy = np.array([self.np_random.uniform(*region["x"]), self.np_random.uniform(*region["y"])])
-        self.hit_index = sample_hit(self.spec_tool, self.np_random)
-        options = options or {}
-        if "hit_index" in options:
-            self.hit_index = self._check_hit_index(options["hit_index"])
-        if "target_xy" in options:
-            target_xy = self._check_target_xy(options["target_xy"])
+        target_xy, self.hit_index = start.sample_start(self, options)
         self._set_hit_site()
         d.mocap_pos[self.target_mocap] = [target_xy[0], target_xy[1], cfg["target_half_size"]]
 
-        d.qpos[self.arm_qadr] = self._start_q
-        d.ctrl[:7] = self._start_q
-        mujoco.mj_kinematics(m, d)
-        site_pos, site_rot = d.site_xpos[self.grip_site].copy(), d.site_xmat[self.grip_site].reshape(3, 3)
-        offset, r_tool_in_site = self._tool_in_site
-        tool_rot = site_rot @ r_tool_in_site
-        quat = np.zeros(4)
-        mujoco.mju_mat2Quat(quat, tool_rot.ravel())
-        d.qpos[self.tool_qadr : self.tool_qadr + 3] = site_pos + site_rot @ offset
-        d.qpos[self.tool_qadr + 3 : self.tool_qadr + 7] = quat
-        half_w = self.spec_tool.grip_half_width
-        d.qpos[self.finger_qadr] = half_w  # pads touching the grasp region
-        d.ctrl[7:9] = 0.0  # closing: each finger squeezes with its 70 N limit
-        mujoco.mj_forward(m, d)
-        mujoco.mj_step(m, d, 50)  # 0.1 s for the grasp to settle
+        start.place_in_grasp(self)  # the arm at the setting's start pose, the tool in the closed grasp
         self._steps = 0
         self._no_grip_steps = 0
         self._terminated = False  # set by a terminating step; step() then asks for reset()
@@ -286,23 +181,6 @@ class ToolHitEnv(gym.Env):
         self._env_state = obs["keypoints"][:2].reshape(-1).copy()  # first-frame hit and target pixels
         obs["environment_state"] = self._env_state.copy()
         return obs, self._info(success=False, dropped=False, wrong_contact=False)
-
-    def _check_hit_index(self, value) -> int:
-        n = len(self.hit_table)
-        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not 0 <= int(value) < n:
-            raise ValueError(f"options['hit_index']={value!r}: give an int in [0, {n}), a row of "
-                             f"gym_toolhit.hitpoints.boundary_table for the {self.tool}")
-        return int(value)
-
-    def _check_target_xy(self, value) -> np.ndarray:
-        xy = np.asarray(value, dtype=float)
-        region = self.cfg["target_region"]
-        if xy.shape != (2,) or not np.all(np.isfinite(xy)) or not (
-            region["x"][0] <= xy[0] <= region["x"][1] and region["y"][0] <= xy[1] <= region["y"][1]
-        ):
-            raise ValueError(f"options['target_xy']={np.asarray(value).tolist()}: give finite (x, y) metres with "
-                             f"x in {list(region['x'])} and y in {list(region['y'])} (the target region)")
-        return xy
 
     def _set_hit_site(self) -> None:
         """Move the model's one hitting-point site (and its sensor) to the sampled boundary point."""
@@ -366,21 +244,7 @@ class ToolHitEnv(gym.Env):
         """The camera at (visualization_height, visualization_width) with the designated hitting point (blue
         ring), the target (red ring) and, after set_plan(), a keypoint plan drawn: what lerobot-eval's
         videos show. Observations are rendered separately, at the observation size, with nothing drawn."""
-        if self.render_mode != "rgb_array":
-            return None
-        from .overlay import draw_overlay, to_visualization_pixels
-
-        if self._vis_renderer is None:
-            self._vis_renderer = self._new_renderer(self.vis_height, self.vis_width)
-        self._vis_renderer.update_scene(self.data, camera=self.cam_id, scene_option=self._scene_option)
-        frame = self._vis_renderer.render().copy()
-        pts = kp.keypoints_world(self)[:2]
-        px, depth = project(self.model, self.data, self.cam_id, pts, self.vis_height, self.vis_width)
-        plan = None
-        if self._plan is not None:
-            plan = to_visualization_pixels(self._plan, (self.height, self.width), (self.vis_height, self.vis_width))
-        return draw_overlay(frame, hit=px[0] if depth[0] > 0 else None, target=px[1] if depth[1] > 0 else None,
-                            plan=plan, plan_points=self._plan_points)
+        return visualization_frame(self) if self.render_mode == "rgb_array" else None
 
     def set_plan(self, plan: np.ndarray | None, points: list[int] | None = None) -> None:
         """A keypoint plan (H, K, 2) in observation pixels for render() to draw (None clears it); `points`:
@@ -390,25 +254,16 @@ class ToolHitEnv(gym.Env):
         self._plan_points = points
 
     def close(self):
-        for name in ("_renderer", "_vis_renderer"):
-            r = getattr(self, name, None)
-            if r is not None:
-                r.close()
-                setattr(self, name, None)
+        if getattr(self, "_camera", None) is not None:
+            self._camera.close()
 
     # ------------------------------------------------------------------ control
     def _apply_action(self, action: np.ndarray) -> None:
-        m, d, cfg = self.model, self.data, self.cfg
-        dpos = action[:3] * cfg["action_scale"]["pos"]
-        drot = action[3:6] * cfg["action_scale"]["rot"]
-        jac_p, jac_r = np.zeros((3, m.nv)), np.zeros((3, m.nv))
-        mujoco.mj_jacSite(m, d, jac_p, jac_r, self.grip_site)
-        j = np.vstack([jac_p, jac_r])[:, self.arm_dofadr]
-        j_pinv = j.T @ np.linalg.inv(j @ j.T + cfg["ik_damping"] ** 2 * np.eye(6))  # damped least squares
-        q = d.qpos[self.arm_qadr]
-        dq = j_pinv @ np.concatenate([dpos, drot])
-        dq += (np.eye(7) - j_pinv @ j) @ (cfg["ik_nullspace_gain"] * (self._start_q - q))
-        d.ctrl[:7] = np.clip(q + dq, self.arm_range[:, 0], self.arm_range[:, 1])
+        d, cfg = self.data, self.cfg  # the OSC_POSE delta tracked by one damped-least-squares IK step
+        d.ctrl[:7] = kin.dls_joint_targets(
+            self.model, d, self.grip_site, self.arm_qadr, self.arm_dofadr, self.arm_range,
+            action[:3] * cfg["action_scale"]["pos"], action[3:6] * cfg["action_scale"]["rot"], self._start_q,
+            cfg["ik_damping"], cfg["ik_nullspace_gain"])
         # gripper: +1 closes (finger target 0 m), -1 opens (0.04 m per finger)
         d.ctrl[7:9] = 0.04 * (1.0 - action[6]) / 2.0
 
@@ -456,32 +311,12 @@ class ToolHitEnv(gym.Env):
         }
 
     # ------------------------------------------------------------------ rendering
-    def _new_renderer(self, height: int, width: int) -> mujoco.Renderer:
-        r = mujoco.Renderer(self.model, height, width)
-        r.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = False
-        r.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = False
-        r.scene.flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = False
-        return r
-
-    def _get_renderer(self) -> mujoco.Renderer:
-        if self._renderer is None:
-            self._renderer = self._new_renderer(self.height, self.width)
-        return self._renderer
-
     def _render_rgb(self) -> np.ndarray:
-        r = self._get_renderer()
-        r.update_scene(self.data, camera=self.cam_id, scene_option=self._scene_option)
-        return r.render().copy()
+        return self._camera.rgb(self.data)
 
     def _render_buffer(self, kind: str) -> np.ndarray:
         """The camera's `kind` ('segmentation' or 'depth') buffer of the current state."""
-        r = self._get_renderer()
-        getattr(r, f"enable_{kind}_rendering")()
-        try:
-            r.update_scene(self.data, camera=self.cam_id, scene_option=self._scene_option)
-            return r.render().copy()
-        finally:
-            getattr(r, f"disable_{kind}_rendering")()
+        return self._camera.buffer(self.data, kind)
 
     def tool_mask(self) -> np.ndarray:
         """(H, W) bool: the camera's pixels that see the tool, from a segmentation render."""
@@ -499,14 +334,8 @@ class ToolHitEnv(gym.Env):
         actual pose (so a tool that slipped in the fingers is still brought to its strike pitch)."""
         pitch = self.hit_pitch if pitch is None else float(pitch)
         d = self.data
-        r_site = d.site_xmat[self.grip_site].reshape(3, 3).copy()
-        r_tool = d.xmat[self.tool_body].reshape(3, 3)
-        axis = r_tool[:, 1]
-        strike_down = r_tool @ np.array([np.sin(pitch), 0.0, -np.cos(pitch)])  # must become world -z
-        v1 = strike_down - (strike_down @ axis) * axis
-        v2 = np.array([0.0, 0.0, -1.0]) - (-axis[2]) * axis
-        angle = np.arctan2(axis @ np.cross(v1, v2), v1 @ v2)
-        return axis_angle_matrix(axis, angle) @ r_site
+        return kin.strike_rotation(d.site_xmat[self.grip_site].reshape(3, 3).copy(),
+                                   d.xmat[self.tool_body].reshape(3, 3), pitch)
 
     def hit_point_world(self) -> np.ndarray:
         return self.data.site_xpos[self.hit_site].copy()
@@ -515,49 +344,10 @@ class ToolHitEnv(gym.Env):
         """The target point: the cube's top-face centre, metres."""
         return self.data.mocap_pos[self.target_mocap] + np.array([0.0, 0.0, self.cfg["target_half_size"]])
 
-    # ------------------------------------------------------------------ pickling
+    # ------------------------------------------------------------------ pickling (state.py)
     def __getstate__(self):
-        d = self.data
-        return {
-            "kwargs": self._init_kwargs,
-            "time": d.time, "qpos": d.qpos.copy(), "qvel": d.qvel.copy(), "act": d.act.copy(),
-            "ctrl": d.ctrl.copy(), "mocap_pos": d.mocap_pos.copy(), "mocap_quat": d.mocap_quat.copy(),
-            "qacc_warmstart": d.qacc_warmstart.copy(),
-            "hit_index": self.hit_index, "tool_keypoints_local": self.tool_keypoints_local.copy(),
-            "env_state": self._env_state.copy(),
-            "steps": self._steps, "no_grip_steps": self._no_grip_steps, "terminated": self._terminated,
-            "np_random": self._np_random,
-        }
+        return snapshot(self)
 
     def __setstate__(self, state):
         self.__init__(**state["kwargs"])
-        self.hit_index = state["hit_index"]
-        self._set_hit_site()
-        d = self.data
-        d.time = state["time"]
-        for key in ("qpos", "qvel", "act", "ctrl", "mocap_pos", "mocap_quat", "qacc_warmstart"):
-            getattr(d, key)[:] = state[key]
-        mujoco.mj_forward(self.model, d)
-        d.qacc_warmstart[:] = state["qacc_warmstart"]  # mj_forward rewrote it
-        self.tool_keypoints_local = state["tool_keypoints_local"]
-        self._env_state = state["env_state"]
-        self._steps, self._no_grip_steps = state["steps"], state["no_grip_steps"]
-        self._terminated = state.get("terminated", False)
-        self._np_random = state["np_random"]
-
-
-def axis_angle_matrix(axis: np.ndarray, angle: float) -> np.ndarray:
-    """Rotation matrix of `angle` radians about `axis` (Rodrigues)."""
-    axis = axis / np.linalg.norm(axis)
-    k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
-    return np.eye(3) + np.sin(angle) * k + (1 - np.cos(angle)) * k @ k
-
-
-def rotation_error(goal: np.ndarray, current_flat: np.ndarray) -> np.ndarray:
-    """Axis-angle (world frame) rotating `current` onto `goal`."""
-    err = goal @ current_flat.reshape(3, 3).T
-    quat = np.zeros(4)
-    mujoco.mju_mat2Quat(quat, err.ravel())
-    vel = np.zeros(3)
-    mujoco.mju_quat2Vel(vel, quat, 1.0)
-    return vel
+        restore(self, state)

@@ -17,7 +17,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-TOOLS = ("hammer", "tobject", "pickaxe", "mustard", "scoop", "shoe", "book")
+# the tool names, their words in the task string and task_description are lerobot_forge.spec's (re-exported)
+from lerobot_forge.spec import TOOL_DESCRIPTIONS, TOOLS, task_description  # noqa: F401
 
 
 @dataclass(frozen=True)
@@ -59,7 +60,7 @@ class GeomSpec:
 @dataclass(frozen=True)
 class ToolSpec:
     name: str
-    description: str
+    description: str  # the tool's words in the task string: lerobot_forge.spec.TOOL_DESCRIPTIONS[name]
     geoms: tuple[GeomSpec, ...]
     grasp_geom: str  # the geom squeezed by the fingers (its y half-size is the half grip width)
     friction: float = 1.2
@@ -91,15 +92,14 @@ STEEL = (0.55, 0.57, 0.62, 1.0)
 RUBBER = (0.12, 0.12, 0.14, 1.0)
 
 
-def _spec(name, description, geoms, grasp, **kw) -> ToolSpec:
-    return ToolSpec(name, description, tuple(geoms), grasp, **kw)
+def _spec(name, geoms, grasp, **kw) -> ToolSpec:
+    return ToolSpec(name, TOOL_DESCRIPTIONS[name], tuple(geoms), grasp, **kw)
 
 
 TOOL_SPECS: dict[str, ToolSpec] = {
     # 33 cm claw hammer, 0.45 kg, steel head perpendicular to a wooden handle; striking face down.
     "hammer": _spec(
         "hammer",
-        "claw hammer",
         [
             GeomSpec("handle", "box", (0.145, 0.013, 0.016), (0.095, 0.0, 0.0), mass=0.14, rgba=WOOD),
             GeomSpec("head", "box", (0.016, 0.014, 0.045), (0.255, 0.0, -0.01), mass=0.22, rgba=STEEL),
@@ -111,7 +111,6 @@ TOOL_SPECS: dict[str, ToolSpec] = {
     # T-shaped object (the paper's "tobject"): a 20 cm stem ending in a 16 cm crossbar, 0.2 kg.
     "tobject": _spec(
         "tobject",
-        "T-shaped object",
         [
             GeomSpec("stem", "box", (0.1, 0.012, 0.012), (0.06, 0.0, 0.0), mass=0.08, rgba=(0.2, 0.45, 0.8, 1)),
             GeomSpec("bar", "box", (0.012, 0.012, 0.08), (0.172, 0.0, 0.0), mass=0.12, rgba=(0.2, 0.45, 0.8, 1)),
@@ -120,7 +119,6 @@ TOOL_SPECS: dict[str, ToolSpec] = {
     ),
     # Hand pickaxe, 0.5 kg: 32 cm handle, curved steel head with a pick (down) and an adze (up).
     "pickaxe": _spec(
-        "pickaxe",
         "pickaxe",
         [
             GeomSpec("handle", "box", (0.16, 0.013, 0.016), (0.11, 0.0, 0.0), mass=0.2, rgba=WOOD),
@@ -132,7 +130,6 @@ TOOL_SPECS: dict[str, ToolSpec] = {
     # Mustard bottle (YCB 006, 19 x 9.5 x 6 cm) held across its 6 cm depth near its base, 0.4 kg.
     "mustard": _spec(
         "mustard",
-        "mustard bottle",
         [
             GeomSpec("body", "box", (0.075, 0.03, 0.045), (0.045, 0.0, 0.0), mass=0.36, rgba=(0.95, 0.8, 0.1, 1)),
             GeomSpec("shoulder", "box", (0.012, 0.022, 0.03), (0.132, 0.0, 0.008), mass=0.02, rgba=(0.95, 0.8, 0.1, 1)),
@@ -142,7 +139,6 @@ TOOL_SPECS: dict[str, ToolSpec] = {
     ),
     # Kitchen scoop, 0.1 kg: 16 cm handle and a 10 x 6 cm bowl.
     "scoop": _spec(
-        "scoop",
         "scoop",
         [
             GeomSpec("handle", "capsule", (0.011, 0.075), (0.035, 0.0, 0.0), pitch_deg=90, mass=0.04, rgba=(0.2, 0.6, 0.3, 1)),
@@ -154,7 +150,6 @@ TOOL_SPECS: dict[str, ToolSpec] = {
     # Shoe (EU 42-ish, 27 cm sole), 0.35 kg, held by the heel counter.
     "shoe": _spec(
         "shoe",
-        "shoe",
         [
             GeomSpec("collar", "box", (0.018, 0.02, 0.03), (0.0, 0.0, -0.01), mass=0.04, rgba=(0.25, 0.2, 0.45, 1)),
             GeomSpec("upper", "box", (0.1, 0.042, 0.03), (0.125, 0.0, -0.035), mass=0.15, rgba=(0.25, 0.2, 0.45, 1)),
@@ -165,7 +160,6 @@ TOOL_SPECS: dict[str, ToolSpec] = {
     # Hardback book, 23 x 16 x 3 cm, 0.4 kg, held by a corner of its top edge.
     "book": _spec(
         "book",
-        "book",
         [
             GeomSpec("block", "box", (0.08, 0.015, 0.115), (0.06, 0.0, -0.09), mass=0.4, rgba=(0.7, 0.15, 0.2, 1)),
         ],
@@ -173,7 +167,4 @@ TOOL_SPECS: dict[str, ToolSpec] = {
     ),
 }
 
-
-def task_description(tool: str) -> str:
-    """The task string of a ToolHit episode with `tool` (the env's and the datasets' `task`)."""
-    return f"Strike the red target cube with the marked hitting point of the {TOOL_SPECS[tool].description}."
+assert tuple(TOOL_SPECS) == TOOLS, "a tool of lerobot_forge.spec.TOOLS without a spec here, or the other way"

@@ -1,7 +1,8 @@
 """The paper, cited one way everywhere (README, model and dataset cards)."""
 
+from .spec import PAPER_URL
+
 PAPER_TITLE = "FORGE: Towards Functional Tool-Use Generalization via Keypoint Trajectory Reasoning"
-PAPER_URL = "https://chuhaozhou99.github.io/FORGE/"
 AUTHORS = ["Chuhao Zhou", "Liquan Wang", "Shuxin Cao", "Xiangyu Chen", "Yuxuan Hu", "Boyu Ma", "Animesh Garg",
            "Jianfei Yang"]
 BIBTEX = f"""@misc{{zhou2026forge,

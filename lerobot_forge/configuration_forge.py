@@ -14,17 +14,14 @@ from lerobot.configs.types import FeatureType, NormalizationMode, PolicyFeature
 from lerobot.optim.optimizers import AdamWConfig
 from lerobot.optim.schedulers import CosineDecayWithWarmupSchedulerConfig
 
-OBS_KEYPOINTS = "observation.keypoints"
-OBS_ENV_STATE = "observation.environment_state"  # [hit_x, hit_y, target_x, target_y], first frame, pixels
-OBS_KEYPOINTS_FUTURE = "observation.keypoints_future"
-OBS_KEYPOINTS_VISIBLE = "observation.keypoints_visible"
-KEYPOINTS_FUTURE_IS_PAD = "keypoints_future_is_pad"
+from .spec import (CONFIG_VERSION, HORIZON, N_KEYPOINTS, OBS_ENV_STATE, OBS_KEYPOINTS, OBS_KEYPOINTS_FUTURE,
+                   OBS_KEYPOINTS_VISIBLE, OBS_STATE)
+
 STAGES = ("keypoints", "actions")
 VARIANTS = ("forge", "fm", "gt_keypoints", "atm", "fm_affordance")
 TOOL_POINTS_FIRST = 2  # keypoints[2:] are the tool points (mask + farthest-point sampling); 0, 1 hitting, target
 KEYPOINT_COORDS = ("displacement", "absolute")
 KEYPOINT_HISTORY = ("relative", "absolute")
-CONFIG_VERSION = 2  # config.json's config_version; 1 (no such key): before displacement coordinates
 # what a version-1 config.json meant by the fields version 2 added (from_pretrained restores these)
 LEGACY_V1 = {"keypoint_coords": "absolute", "condition_initial_points": False}
 
@@ -83,8 +80,8 @@ class ForgeConfig(PreTrainedConfig):
     # dataset's own table by each sample's index (lerobot_forge/history.py) and asks LeRobot for no
     # observation window, which would decode n_obs_steps video frames per sample for a current-only image
     history_from_index: bool = True
-    horizon: int = 8  # H: predicted keypoint trajectory length (steps)
-    num_keypoints: int = 7  # K: hitting point, target point, 5 tool keypoints
+    horizon: int = HORIZON  # H: predicted keypoint trajectory length (steps)
+    num_keypoints: int = N_KEYPOINTS  # K: hitting point, target point, 5 tool keypoints
     chunk_size: int = 8  # action chunk length (steps)
     n_action_steps: int = 8  # actions executed per chunk (<= chunk_size)
 
@@ -263,7 +260,7 @@ class ForgeConfig(PreTrainedConfig):
 
     @property
     def state_dim(self) -> int:
-        ft = self.input_features.get("observation.state")
+        ft = self.input_features.get(OBS_STATE)
         return int(ft.shape[0]) if ft is not None else 0
 
     @property

@@ -20,17 +20,14 @@ from lerobot.configs.types import FeatureType, PolicyFeature
 from lerobot.envs.configs import EnvConfig
 from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_IMAGES, OBS_STATE
 
-from gym_toolhit import ENV_ID, SETTINGS, TOOLS
+from gym_toolhit import ENV_ID
 from gym_toolhit.scoring import RULES
-from gym_toolhit.toolhit import AGENT_POS_DIM, ENV_STATE_DIM, N_KEYPOINTS
+from lerobot_forge.spec import (AGENT_POS_DIM, ENV_STATE_DIM, HORIZON, N_KEYPOINTS, OBS_KEYPOINTS,
+                                OBS_KEYPOINTS_FUTURE, OBS_KEYPOINTS_VISIBLE, SETTINGS, TOOLS, UNSEEN_TOOLS)
 
-OBS_KEYPOINTS = "observation.keypoints"
-OBS_KEYPOINTS_VISIBLE = "observation.keypoints_visible"
-OBS_KEYPOINTS_FUTURE = "observation.keypoints_future"
-UNSEEN_TOOLS = ["scoop", "shoe", "book"]  # the paper's held-out tools (Sec. 4.1)
-ToolName = Literal["hammer", "tobject", "pickaxe", "mustard", "scoop", "shoe", "book"]
-SettingNumber = Literal[1, 2, 3]
-assert set(get_args(ToolName)) == set(TOOLS) and set(get_args(SettingNumber)) == set(SETTINGS)
+ToolName = Literal[TOOLS]  # draccus's choices for --env.tools, from the one list (lerobot_forge.spec)
+SettingNumber = Literal[SETTINGS]
+assert get_args(ToolName) == TOOLS and get_args(SettingNumber) == SETTINGS
 
 
 class FlatKeypoints(gym.ObservationWrapper):
@@ -66,7 +63,7 @@ class OracleKeypoints(gym.Wrapper):
     deployable input. An unseeded reset (a vector env's autoreset, whose episode lerobot-eval
     discards) gets no plan: the current keypoints, repeated."""
 
-    def __init__(self, env: gym.Env, horizon: int = 8):
+    def __init__(self, env: gym.Env, horizon: int = HORIZON):
         super().__init__(env)
         self.horizon = horizon
         spaces = dict(env.observation_space.spaces)
@@ -118,7 +115,7 @@ class OracleKeypoints(gym.Wrapper):
 
 class TrackedKeypoints(gym.Wrapper):
     """`--env.keypoint_source=tracked`: the policy is told keypoints from the online tracker a robot would run
-    (`lerobot_policy_forge.online_keypoints.OnlineKeypoints`) on the camera image, not the simulator's. Only
+    (`forge_datasets.tracking.online.OnlineKeypoints`) on the camera image, not the simulator's. Only
     the first frame's hitting and target points come from the simulator, as an operator's annotation
     would; the tool points come from a GrabCut mask of that frame (forge-convert-real --mask grabcut). Goes inside
     FlatKeypoints (it writes (7, 2) keypoints)."""
@@ -127,7 +124,7 @@ class TrackedKeypoints(gym.Wrapper):
         super().__init__(env)
         if "pixels" not in env.unwrapped.obs_type:
             raise ValueError("env.keypoint_source=tracked tracks the camera image: use obs_type pixels_agent_pos")
-        from .online_keypoints import OnlineKeypoints
+        from forge_datasets.tracking.online import OnlineKeypoints
 
         self.tracker = OnlineKeypoints()
 
@@ -223,7 +220,7 @@ class ToolHitEnvConfig(EnvConfig):
             "keypoints_visible": PolicyFeature(type=FeatureType.STATE, shape=(N_KEYPOINTS,)),
         }
         if self.oracle_keypoints:
-            self.features["keypoints_future"] = PolicyFeature(type=FeatureType.STATE, shape=(8 * 2 * N_KEYPOINTS,))
+            self.features["keypoints_future"] = PolicyFeature(type=FeatureType.STATE, shape=(HORIZON * 2 * N_KEYPOINTS,))
         if "pixels" in self.obs_type:
             self.features["pixels/agentview"] = PolicyFeature(
                 type=FeatureType.VISUAL, shape=(self.observation_height, self.observation_width, 3)

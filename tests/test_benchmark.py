@@ -14,8 +14,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from lerobot_policy_forge.benchmark import TABLES
-from lerobot_policy_forge.stats import one_sided_p, wilson
+from lerobot_policy_forge.benchmark.spec import TABLES
+from lerobot_policy_forge.benchmark.stats import one_sided_p, wilson
 
 BIN = Path(sys.executable).parent
 
@@ -162,7 +162,7 @@ def test_outputs_go_under_out_never_beside_the_package(two_tools, tmp_path):
     before = sorted(p.relative_to(site) for p in site.rglob("*"))
     elsewhere = tmp_path / "elsewhere"
     elsewhere.mkdir()
-    cmd = [sys.executable, "-c", "import sys; from lerobot_policy_forge.benchmark import main; main(sys.argv[1:])",
+    cmd = [sys.executable, "-c", "import sys; from lerobot_policy_forge.benchmark.cli import main; main(sys.argv[1:])",
            "--dataset", str(two_tools), "--out", "out", "--table", "main", "--methods", "fm", "--steps", "1",
            "--batch-size", "2", "--episodes-per-setting", "1", "--eval-settings", "1", "--curve", ""]
     env = {**os.environ, "HF_HUB_OFFLINE": "1", "PYTHONPATH": str(site), "PYTHONDONTWRITEBYTECODE": "1"}
@@ -179,7 +179,7 @@ def test_outputs_go_under_out_never_beside_the_package(two_tools, tmp_path):
 
 
 def test_learning_curve_verdicts(tmp_path):
-    from lerobot_policy_forge.curves import learning_curve
+    from lerobot_policy_forge.benchmark.curves import learning_curve
 
     log = tmp_path / "train.log"
     flat = "\n".join(f"step:{s} smpl:0 loss:{0.5 + 0.001 * (s % 3):.3f} grdn:1" for s in range(0, 1000, 20))
@@ -204,7 +204,7 @@ def test_dp_normalises_the_initial_points():
     from lerobot.policies.diffusion.configuration_diffusion import DiffusionConfig
     from lerobot.policies.factory import make_pre_post_processors
 
-    from lerobot_policy_forge.benchmark import DP_FLAGS
+    from lerobot_policy_forge.benchmark.spec import DP_FLAGS
 
     for preset, flags in DP_FLAGS.items():
         own = [f.replace("--policy.", "--", 1) for f in flags if not f.startswith("--policy.type")]
@@ -298,7 +298,7 @@ def test_oracle_keypoints_are_the_same_seeds_mppi_demonstration():
 def test_loss_curves_count_steps_past_lerobots_rounding_and_resumes(tmp_path):
     """LeRobot logs "step:2K" for every step from 1500 to 2499: the steps are counted from log_freq, and a
     resumed attempt restarts at its checkpoint, replacing what the killed attempt logged past it."""
-    from lerobot_policy_forge.figures import read_loss
+    from lerobot_policy_forge.benchmark.plots import read_loss
 
     def line(step, loss):
         shown = f"{step}" if step < 1000 else f"{round(step / 1000)}K"

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from forge_datasets.export_sim import record_episodes
-from forge_datasets.keypoints2d import TRACKERS, OnlineLK, OnlineLocal, grabcut_mask, make_tracker, tool_keypoints
+from forge_datasets.tracking import TRACKERS, OnlineLK, OnlineLocal, grabcut_mask, make_tracker, tool_keypoints
 
 
 @pytest.fixture(scope="module")
@@ -35,7 +35,7 @@ def test_the_online_tracker_is_the_offline_one_frame_by_frame(name, episode):
 def test_the_processor_step_adds_forges_keypoints_to_a_robot_observation(episode):
     from lerobot.processor.pipeline import ProcessorStepRegistry
 
-    from lerobot_policy_forge.online_keypoints import ForgeOnlineKeypointsStep, OnlineKeypoints
+    from forge_datasets.tracking.online import ForgeOnlineKeypointsStep, OnlineKeypoints
 
     assert ProcessorStepRegistry.get("forge_online_keypoints") is ForgeOnlineKeypointsStep
     hit, tgt = episode.keypoints[0][0], episode.keypoints[0][1]
@@ -84,7 +84,7 @@ def test_tracked_keypoint_source_feeds_the_tracker_not_the_simulator():
 
 
 def test_the_target_search_stays_on_the_image_when_the_point_left_it():
-    from forge_datasets.keypoints2d import TargetMatcher
+    from forge_datasets.tracking import TargetMatcher
 
     gray = np.zeros((32, 32), np.uint8)
     gray[10:14, 20:24] = 255
@@ -123,7 +123,7 @@ def leaving_and_returning(shift: int, size=128, seed=0):
 
 @pytest.mark.parametrize("shift,k", [(16, 1), (44, 1), (44, 3)])  # k: the same scene at k x 128 px (searched at 128)
 def test_a_tool_that_leaves_the_image_is_found_again_when_it_returns(shift, k):
-    from forge_datasets.keypoints2d import LocalRigidTracker
+    from forge_datasets.tracking import LocalRigidTracker
 
     frames, hits, target, mask = leaving_and_returning(shift)
     if k > 1:
@@ -147,14 +147,14 @@ def test_a_tool_that_leaves_the_image_is_found_again_when_it_returns(shift, k):
 
 
 def test_the_frames_kept_for_re_acquisition_are_bounded(monkeypatch):
-    import forge_datasets.keypoints2d as k2d
+    import forge_datasets.tracking.rigid as rigid
 
     frames, hits, target, mask = leaving_and_returning(16)
     points = np.vstack([hits[0], target, tool_keypoints(mask, hits[0])]).astype(np.float32)
     online = make_tracker("local").online(frames[0], points, mask)
     kept = [len(online.frames) for _ in (online.step(f) for f in frames[1:])]
     assert max(kept) > 3  # unbounded, more frames than the bound below
-    monkeypatch.setattr(k2d, "REF_FRAMES_BYTES", 3 * frames[0][..., 0].nbytes)
+    monkeypatch.setattr(rigid, "REF_FRAMES_BYTES", 3 * frames[0][..., 0].nbytes)
     online = make_tracker("local").online(frames[0], points, mask)
     for f in frames[1:]:
         online.step(f)

@@ -50,6 +50,8 @@ def test_a_two_episode_build_prints_at_most_20_lines(tmp_path):
     assert len(tc) == 1 and "install FFmpeg" in tc[0], tc
     noise = ("traceback line", "Svt[info]", "moov atom")
     assert not any(n in ln for n in noise for ln in lines) and not any(ln.lstrip().startswith("Map") for ln in lines)
+    # FFmpeg prints its faststart line inside tqdm's bars (left out of `lines`): none in the raw output either
+    assert "moov atom" not in r.stdout + r.stderr
     assert (tmp_path / "ds" / "meta" / "info.json").exists()
 
 
@@ -138,7 +140,7 @@ def test_lerobot_dataset_viz_runs_on_our_dataset_with_state_names(tmp_path):
     b.plan()
     b.assemble()
     info = json.loads((root / "meta" / "info.json").read_text())
-    assert info["features"]["observation.state"]["names"] == STATE_NAMES
+    assert info["features"]["observation.state"]["names"] == list(STATE_NAMES)
     r = subprocess.run([str(BIN / "lerobot-dataset-viz"), "--repo-id", "local/ds", "--root", str(root),
                         "--episode-index", "0", "--save", "1", "--output-dir", str(tmp_path / "viz"), "--mode", "local"],
                        capture_output=True, text=True)

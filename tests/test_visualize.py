@@ -5,7 +5,7 @@ import json
 
 import pytest
 
-from lerobot_policy_forge.visualize import main
+from lerobot_policy_forge.apps.visualize import main
 
 
 def make(stage, **kw):

@@ -11,10 +11,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from forge_datasets import build_sim
-from forge_datasets.build_sim import HORIZON, BuildError, SimBuilder, future_keypoints, group_seed, main
+from forge_datasets.build_sim import BuildError, SimBuilder, group_seed, main
+from forge_datasets.dataset_format import future_keypoints, read_splits, split_root
 from forge_datasets.mppi import REWARDS, MPPIConfig, Term
-from gym_toolhit import TOOLS, ToolHitEnv
+from gym_toolhit import ToolHitEnv
+from lerobot_forge.spec import HORIZON, SEEN_TOOLS, TOOLS
 
 REPO = "local/toolhit_test"
 BIN = Path(sys.executable).parent
@@ -127,7 +128,50 @@ def test_split_datasets_carry_only_their_tools_and_their_own_stats(built):
 
 
 def split_root_of(root, name):
-    return build_sim.split_root(root, name)
+    return split_root(root, name)
+
+
+def strings(obj):
+    if isinstance(obj, dict):
+        return [x for k, v in obj.items() for x in [k, *strings(v)]]
+    if isinstance(obj, list):
+        return [x for v in obj for x in strings(v)]
+    return [obj] if isinstance(obj, str) else []
+
+
+def test_splits_file_holds_no_absolute_path_and_reads_after_a_move(built, tmp_path):
+    """meta/toolhit_splits.json names each split by repo id and folder relative to the dataset, not the
+    builder's local path: the dataset and its splits read the same after a move (or a download)."""
+    raw = json.loads((built / "meta" / "toolhit_splits.json").read_text())
+    texts = strings(raw) + strings(json.loads((built / "meta" / "forge_build.json").read_text()))
+    assert not [t for t in texts if os.path.isabs(t) or str(built.parent) in t]
+    assert raw["split_datasets"]["seen"] == {"path": "../toolhit_seen", "repo_id": f"{REPO}_seen", "tools": ["tobject"]}
+    splits = read_splits(built)
+    assert {n: d["root"] for n, d in splits["split_datasets"].items()} == \
+        {"seen": split_root_of(built, "seen"), "unseen": split_root_of(built, "unseen")}
+    moved = tmp_path / "elsewhere" / "renamed"  # the splits file of a moved and renamed copy
+    (moved / "meta").mkdir(parents=True)
+    (moved / "meta" / "toolhit_splits.json").write_text(json.dumps({**raw, "split_datasets": {
+        "seen": {**raw["split_datasets"]["seen"], "path": "../renamed_seen"}}}))
+    assert read_splits(moved)["split_datasets"]["seen"]["root"] == moved.with_name("renamed_seen")
+
+
+def test_an_old_splits_file_with_absolute_roots_still_reads(tmp_path):
+    """Datasets built before recorded "root": the builder's absolute folder. It is read as before where it
+    exists; where the datasets moved together, DIR_<split> beside DIR is found instead."""
+    root, old_seen = tmp_path / "new_place" / "toolhit", tmp_path / "old_place" / "toolhit_seen"
+    old_seen.mkdir(parents=True)
+    (root / "meta").mkdir(parents=True)
+    old = {"episode_ranges_per_tool": {"hammer": [0, 2]}, "stage1_keypoints_all_tools": [0, 1],
+           "stage2_actions_seen_tools": [0, 1], "seen_tools": ["hammer"],
+           "split_datasets": {"seen": {"root": str(old_seen), "repo_id": "u/toolhit_seen", "tools": ["hammer"]}}}
+    (root / "meta" / "toolhit_splits.json").write_text(json.dumps(old))
+    got = read_splits(root)
+    assert got["split_datasets"]["seen"] == {"root": old_seen, "repo_id": "u/toolhit_seen", "tools": ["hammer"]}
+    assert got["episode_ranges_per_tool"] == {"hammer": [0, 2]} and got["seen_tools"] == ["hammer"]
+    old_seen.rmdir()  # the old folder is gone, the split moved with its dataset
+    split_root(root, "seen").mkdir()
+    assert read_splits(root)["split_datasets"]["seen"]["root"] == split_root(root, "seen")
 
 
 def test_lerobot_edit_dataset_split_merge_delete_work(built, tmp_path):
@@ -290,7 +334,7 @@ def test_group_seeds_are_distinct_and_disjoint_from_evaluation_seeds():
     assert len(seeds) == 7 * 3 * 200
     # lerobot-eval seeds episodes from --seed (default 1000) upwards; benchmarks/chance_rates.py from 10^9
     assert min(seeds) >= 100_000 and max(seeds) < 1_000_000_000
-    assert build_sim.SEEN_TOOLS == ("hammer", "tobject", "pickaxe", "mustard")
+    assert SEEN_TOOLS == ("hammer", "tobject", "pickaxe", "mustard")
 
 
 def test_a_larger_build_adds_only_the_missing_demos_and_a_finished_one_survives_a_late_kill(tmp_path, capsys):

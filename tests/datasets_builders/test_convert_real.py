@@ -1,5 +1,6 @@
 """forge-convert-real on real rendered video: ToolHit episodes written as robomimic HDF5, episode folders
-(MP4 or PNG + npz / parquet / CSV) and a LeRobotDataset, converted and checked against the simulator."""
+(MP4 or PNG + npz / parquet / CSV) and a LeRobotDataset, converted and checked against the simulator.
+The refusals and the recovery from killed or damaged runs: test_convert_real_errors.py."""
 
 import json
 import os
@@ -12,12 +13,13 @@ import h5py
 import numpy as np
 import pytest
 
-from forge_datasets.build_sim import HORIZON
-from forge_datasets.convert_real import RealConverter, load_annotations, main
-from forge_datasets.keypoints2d import DEFAULT_TRACKER
-from forge_datasets.export_sim import export, record_episodes, tracking_errors, write_table
-from forge_datasets.real_io import absolute_to_delta, open_input
+from forge_datasets.convert_real import RealConverter, main
+from forge_datasets.export_sim import export, record_episodes, tracking_errors
+from forge_datasets.real_actions import absolute_to_delta
+from forge_datasets.real_io import open_input
+from forge_datasets.tracking import DEFAULT_TRACKER
 from gym_toolhit import TOOLS
+from lerobot_forge.spec import HORIZON
 
 REPO = "local/franka_test"
 BIN = Path(sys.executable).parent
@@ -183,71 +185,6 @@ def error_of(argv, capsys) -> str:
     return lines[0]
 
 
-def test_malformed_inputs_give_one_line_errors_naming_episode_and_field(episodes, tmp_path, capsys):
-    def run(fmt, inp, ann, name):
-        root = tmp_path / f"out_{name}"
-        err = error_of(["--input", str(inp), "--format", fmt, "--annotations", str(ann), "--root", str(root),
-                        "--repo-id", REPO], capsys)
-        assert not root.exists() and not root.with_name(root.name + ".tmp").exists(), "half-written output"
-        return err
-
-    # missing key
-    d = tmp_path / "missing"
-    d.mkdir()
-    inp, ann = write("hdf5", d, episodes)
-    with h5py.File(inp, "a") as f:
-        del f["data/demo_1/obs/robot0_eef_pos"]
-    assert "episode demo_1: field eef_pos missing" in run("hdf5", inp, ann, "missing")
-    # mismatched lengths
-    d = tmp_path / "lengths"
-    d.mkdir()
-    inp, ann = write("folder", d, episodes)
-    ep = sorted(inp.iterdir())[0]
-    table = dict(np.load(ep / "data.npz"))
-    table["actions"] = table["actions"][:-1]
-    write_table(ep / "data.npz", table)
-    err = run("folder", inp, ann, "lengths")
-    assert f"episode {ep.name}: field actions has" in err and "frames" in err
-    # unreadable video
-    d = tmp_path / "video"
-    d.mkdir()
-    inp, ann = write("folder", d, episodes)
-    ep = sorted(inp.iterdir())[1]
-    (ep / "agentview.mp4").write_bytes(b"\x00not a video" * 100)
-    assert f"episode {ep.name}: video" in run("folder", inp, ann, "video")
-    # annotation outside the image
-    d = tmp_path / "outside"
-    d.mkdir()
-    inp, ann = write("hdf5", d, episodes)
-    data = json.loads(ann.read_text())
-    data["episodes"]["demo_0"]["target_point"] = [SIZE + 5, 10]
-    ann.write_text(json.dumps(data))
-    err = run("hdf5", inp, ann, "outside")
-    assert "episode demo_0: annotation target_point" in err and "outside" in err
-    # fps missing: no info.json and no timestamps
-    d = tmp_path / "fps"
-    d.mkdir()
-    inp, ann = write("folder", d, episodes, with_fps=False)
-    for ep in inp.iterdir():
-        table = dict(np.load(ep / "data.npz"))
-        del table["timestamp"]
-        write_table(ep / "data.npz", table)
-    err = run("folder", inp, ann, "fps")
-    assert "fps missing" in err and "episode" in err
-    d = tmp_path / "fps_h5"
-    d.mkdir()
-    inp, ann = write("hdf5", d, episodes, with_fps=False)
-    err = run("hdf5", inp, ann, "fps_h5")
-    assert "fps missing" in err and "control_freq" in err and "--fps" in err
-    # an episode nobody annotated
-    data = json.loads(ann.read_text())
-    del data["episodes"]["demo_1"]
-    ann.write_text(json.dumps(data))
-    err = error_of(["--input", str(inp), "--format", "hdf5", "--annotations", str(ann), "--root", str(tmp_path / "o"),
-                    "--repo-id", REPO, "--fps", "20"], capsys)
-    assert "episode demo_1: no annotation" in err
-
-
 def test_conflicting_outputs_and_missing_extras_are_refused(converted, capsys, tmp_path):
     ds, tmp = converted
     inp, ann = tmp / "demos.hdf5", tmp / "demos.hdf5.annotations.json"
@@ -260,25 +197,6 @@ def test_conflicting_outputs_and_missing_extras_are_refused(converted, capsys, t
     assert "--sam2-checkpoint" in error_of([*base, "--root", str(tmp_path / "s"), "--mask", "sam2"], capsys)
     assert "sam2" in error_of([*base, "--root", str(tmp_path / "s2"), "--mask", "sam2", "--sam2-checkpoint", "x.pt",
                                "--sam2-config", "c.yaml"], capsys).lower()
-
-
-def test_first_frame_pngs_and_template_for_annotating(episodes, tmp_path, capsys):
-    import cv2
-
-    inp, _ = write("hdf5", tmp_path, episodes)
-    main(["--input", str(inp), "--format", "hdf5", "--first-frames", str(tmp_path / "frames")])
-    pngs = sorted((tmp_path / "frames").glob("*.png"))
-    assert [p.stem for p in pngs] == ["demo_0", "demo_1"]
-    img = cv2.imread(str(pngs[0]))
-    assert min(img.shape[:2]) >= 512  # enlarged so the grid labels are legible
-    template = json.loads((tmp_path / "frames" / "annotations_template.json").read_text())
-    assert sorted(template["episodes"]) == ["demo_0", "demo_1"]
-    # the template is the schema --annotations reads; unfilled, it says what is missing
-    ann = tmp_path / "frames" / "annotations_template.json"
-    assert load_annotations(ann)["demo_0"]["hit_point"] is None
-    err = error_of(["--input", str(inp), "--format", "hdf5", "--annotations", str(ann), "--root", str(tmp_path / "o"),
-                    "--repo-id", REPO], capsys)
-    assert "episode demo_0: annotation hit_point missing" in err
 
 
 def test_csv_annotations_with_a_glob(episodes, tmp_path):
@@ -369,59 +287,6 @@ def test_push_to_hub_uploads_with_a_dataset_card(converted, monkeypatch):
         assert needle in text
 
 
-def test_killed_conversion_resumes_without_loss_or_duplicates(tmp_path):
-    import signal
-    import time
-
-    eps = record_episodes(["book", "shoe", "scoop"], [1, 2], 1, 64)
-    inp, ann = write("folder", tmp_path, eps)
-    root = tmp_path / "out"
-    cmd = [str(BIN / "forge-convert-real"), "--input", str(inp), "--format", "folder", "--annotations", str(ann),
-           "--root", str(root), "--repo-id", REPO]
-    env = {**os.environ, "HF_HUB_OFFLINE": "1"}
-    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    cache = tmp_path / "out.build" / "episodes"
-
-    def finished():  # an episode being written is `NAME.npz.tmpPID.npz` (np.savez adds .npz): not finished
-        return [p for p in cache.glob("*.npz") if ".tmp" not in p.name] if cache.exists() else []
-
-    deadline = time.time() + 300
-    while time.time() < deadline and not finished() and proc.poll() is None:
-        time.sleep(0.01)
-    proc.send_signal(signal.SIGKILL)
-    proc.wait()
-    done = {p.name: p.stat().st_mtime_ns for p in finished()}
-    assert 1 <= len(done) < len(eps), f"killed too late to test a resume: {sorted(done)}"
-    assert not root.exists()
-    rerun = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=600)
-    assert rerun.returncode == 0, rerun.stderr[-3000:]
-    assert all((cache / n).stat().st_mtime_ns == t for n, t in done.items()), "finished episodes were redone"
-    assert not list(cache.glob("*.tmp*")), "the killed run's half-written episode was left behind"
-    from lerobot.datasets.lerobot_dataset import LeRobotDataset
-
-    ds = LeRobotDataset(REPO, root=root)
-    assert ds.num_episodes == len(eps) and len(ds) == sum(len(e.actions) for e in eps)
-
-
-def test_sam2_mask_through_the_real_package_when_installed(episodes, tmp_path):
-    """The optional SAM2 path against the real `sam2` package (skipped where it is not installed):
-    a local checkpoint of a randomly initialised SAM2.1-tiny, since no weights can be fetched here;
-    this checks the integration (config, checkpoint loading, prompts, output), not mask quality."""
-    pytest.importorskip("sam2")
-    import torch
-    from sam2.build_sam import build_sam2
-
-    config = "configs/sam2.1/sam2.1_hiera_t.yaml"
-    torch.manual_seed(0)
-    ckpt = tmp_path / "sam2_random.pt"
-    torch.save({"model": build_sam2(config, None, device="cpu").state_dict()}, ckpt)
-    inp, ann = write("hdf5", tmp_path, episodes[1:])
-    ds = convert("hdf5", inp, ann, tmp_path / "out", "--mask", "sam2", "--sam2-checkpoint", str(ckpt),
-                 "--sam2-config", config)
-    assert ds.num_episodes == 1
-    assert json.loads((tmp_path / "out" / "meta" / "forge_real.json").read_text())["mask"] == "sam2"
-
-
 def test_merge_refuses_datasets_that_differ(tiny_toolhit, converted, tmp_path, capsys):
     from forge_datasets.merge import main as merge_main
 
@@ -432,97 +297,6 @@ def test_merge_refuses_datasets_that_differ(tiny_toolhit, converted, tmp_path, c
     err = capsys.readouterr().err
     assert "feature observation.images.agentview differs" in err and "--image-size" in err
     assert not (tmp_path / "both").exists() and not (tmp_path / "both.tmp").exists()
-
-
-def test_a_failed_validation_does_not_lock_out_the_corrected_rerun(episodes, tmp_path, capsys):
-    """A run that stops on a missing field kept nothing: the rerun with --state-keys fixed (or another
-    input) converts into the same --root."""
-    inp, ann = write("hdf5", tmp_path, episodes)
-    with h5py.File(inp, "a") as f:
-        for demo in f["data"]:
-            del f[f"data/{demo}/obs/robot0_joint_vel"]
-    root = tmp_path / "out"
-    base = ["--input", str(inp), "--format", "hdf5", "--annotations", str(ann), "--root", str(root), "--repo-id", REPO]
-    assert "field joint_vel missing" in error_of(base, capsys)
-    assert not root.exists()
-    main([*base, "--state-keys", "joint_pos,eef_pos,eef_quat,gripper_qpos"])
-    from lerobot.datasets.lerobot_dataset import LeRobotDataset
-
-    assert LeRobotDataset(REPO, root=root).meta.features["observation.state"]["shape"][0] == 7 + 3 + 4 + 2
-
-
-def test_out_of_range_actions_are_clipped_and_bad_values_refused(episodes, tmp_path, capsys):
-    d = tmp_path / "clip"
-    d.mkdir()
-    inp, ann = write("hdf5", d, episodes)
-    with h5py.File(inp, "a") as f:
-        a = f["data/demo_0/actions"][...]
-        a[3, 0] = 1e30
-        a[4, 2] = -7.0
-        f["data/demo_0/actions"][...] = a
-    ds = convert("hdf5", inp, ann, d / "out")
-    assert "clipped 2 of" in capsys.readouterr().err
-    actions = columns(ds, "action")
-    assert actions.max() <= 1.0 and actions.min() >= -1.0
-    stats = ds.meta.stats["action"]
-    assert np.all(np.isfinite(stats["mean"])) and np.all(np.isfinite(stats["std"])) and np.abs(stats["mean"]).max() <= 1
-
-    d = tmp_path / "quat"
-    d.mkdir()
-    inp, ann = write("hdf5", d, episodes)
-    with h5py.File(inp, "a") as f:
-        q = f["data/demo_1/obs/robot0_eef_quat"][...]
-        q[2] = 0.0
-        f["data/demo_1/obs/robot0_eef_quat"][...] = q
-    err = error_of(["--input", str(inp), "--format", "hdf5", "--annotations", str(ann), "--root", str(d / "out"),
-                    "--repo-id", REPO], capsys)
-    assert "episode demo_1: field eef_quat row 2 is a zero quaternion" in err and not (d / "out").exists()
-
-    d = tmp_path / "empty"
-    d.mkdir()
-    inp, ann = write("hdf5", d, episodes)
-    with h5py.File(inp, "a") as f:
-        g = f["data/demo_0"]
-        for key in list(g["obs"]):
-            data = g[f"obs/{key}"][:0]
-            del g[f"obs/{key}"]
-            g[f"obs/{key}"] = data
-        data = g["actions"][:0]
-        del g["actions"]
-        g["actions"] = data
-    err = error_of(["--input", str(inp), "--format", "hdf5", "--annotations", str(ann), "--root", str(d / "out"),
-                    "--repo-id", REPO], capsys)
-    assert "episode demo_0" in err and ("0 frame" in err or "empty" in err), err
-
-
-def test_a_damaged_hdf5_is_a_one_line_error_or_a_conversion(episodes, tmp_path, capsys):
-    """Byte flips anywhere in the file: h5py's OSError from a damaged chunk or header becomes one line
-    naming the episode (or the file); a flip that hits no structure converts."""
-    clean, ann = write("hdf5", tmp_path, episodes)
-    data = bytearray(clean.read_bytes())
-    rng = np.random.default_rng(0)
-    outcomes = set()
-    for case in range(12):
-        bad = bytearray(data)
-        start = int(rng.integers(0, len(bad) - 64))
-        for i in range(start, start + 64):
-            bad[i] ^= 0xFF
-        inp = tmp_path / f"flip{case}.hdf5"
-        inp.write_bytes(bytes(bad))
-        ann_case = tmp_path / f"flip{case}.hdf5.annotations.json"
-        ann_case.write_text(ann.read_text())
-        argv = ["--input", str(inp), "--format", "hdf5", "--annotations", str(ann_case), "--root",
-                str(tmp_path / f"out{case}"), "--repo-id", REPO]
-        try:
-            main(argv)
-            outcomes.add("converted")
-        except SystemExit as e:
-            assert e.code == 2
-            lines = [x for x in capsys.readouterr().err.replace("\r", "\n").splitlines() if "forge-convert-real" in x]
-            assert len(lines) == 1 and lines[0].startswith("forge-convert-real: error: "), lines
-            assert not (tmp_path / f"out{case}").exists()
-            outcomes.add("error")
-    assert "error" in outcomes
 
 
 def robosuite_copy(src: Path, dst: Path) -> None:

@@ -1,8 +1,8 @@
-"""The first-frame tool masks of forge-convert-real (keypoints2d): `--mask auto`'s choice."""
+"""The first-frame tool masks of forge-convert-real (forge_datasets.tracking.masks): `--mask auto`'s choice."""
 
 import numpy as np
 
-import forge_datasets.keypoints2d as k2d
+import forge_datasets.tracking.masks as masks
 
 
 def test_auto_takes_the_motion_mask_when_grabcuts_is_a_speck(monkeypatch):
@@ -15,6 +15,6 @@ def test_auto_takes_the_motion_mask_when_grabcuts_is_a_speck(monkeypatch):
     frames, hits, target, mask = leaving_and_returning(16)
     speck = np.zeros(mask.shape, bool)
     speck[58:60, 50:52] = True  # 4 pixels at the hitting point: what GrabCut gives on a finger tip
-    monkeypatch.setattr(k2d, "grabcut_mask", lambda *a, **k: speck)
-    m, which = k2d.auto_mask(frames, hits[0], target)
-    assert which == "motion" and m.sum() >= k2d.MIN_MASK_PIXELS and (m & mask).sum() > 0.5 * mask.sum()
+    monkeypatch.setattr(masks, "grabcut_mask", lambda *a, **k: speck)
+    m, which = masks.auto_mask(frames, hits[0], target)
+    assert which == "motion" and m.sum() >= masks.MIN_MASK_PIXELS and (m & mask).sum() > 0.5 * mask.sum()

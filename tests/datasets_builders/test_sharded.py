@@ -5,7 +5,8 @@ import json
 import numpy as np
 import pytest
 
-from forge_datasets.build_sim import BuildError, SimBuilder, split_root
+from forge_datasets.build_sim import BuildError, SimBuilder
+from forge_datasets.dataset_format import split_root
 from forge_datasets.sharded import build_sharded, combine, shard_root, shard_tools
 
 TOOLS = ["hammer", "book"]  # one seen and one unseen tool: both split datasets exist
@@ -45,9 +46,9 @@ def test_a_sharded_build_equals_the_serial_one_episode_for_episode(tmp_path):
     for split in ("seen", "unseen"):
         same_dataset(split_root(serial.root, split), split_root(sharded.root, split))
     sa, sb = (json.loads((d / "meta" / "toolhit_splits.json").read_text()) for d in (serial.root, sharded.root))
-    for d in (sa, sb):
-        for v in d["split_datasets"].values():
-            v.pop("root")
+    for d, name in ((sa, "serial"), (sb, "sharded")):
+        for split, v in d["split_datasets"].items():
+            assert v.pop("path") == f"../{name}_{split}"  # relative to the dataset: no local absolute path
     assert sa == sb
     assert sharded.check_outputs()  # the combined build is complete: a rerun does nothing
 
@@ -59,6 +60,9 @@ def test_a_sharded_build_equals_the_serial_one_episode_for_episode(tmp_path):
     assert (merged / "meta" / "toolhit_episodes.jsonl").read_text() == \
         (serial.root / "meta" / "toolhit_episodes.jsonl").read_text()
     ms = json.loads((merged / "meta" / "toolhit_splits.json").read_text())
+    sources = json.loads((merged / "meta" / "forge_merge.json").read_text())["sources"]
+    assert [s["path"] for s in sources] == ["../sharded.shards/shard_000", "../sharded.shards/shard_001"]
+    assert [s["repo_id"] for s in sources] == ["local/t", "local/t"]
     for k in ("episode_ranges_per_tool", "stage1_keypoints_all_tools", "stage2_actions_seen_tools", "seen_tools"):
         assert ms[k] == sa[k], k
 

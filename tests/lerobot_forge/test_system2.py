@@ -169,7 +169,7 @@ def test_a_version1_checkpoint_loads_and_acts_as_before():
 
 
 def test_planner_metric_errors_and_baselines():
-    from lerobot_policy_forge.planner_metric import baselines, errors, summarise
+    from lerobot_policy_forge.benchmark.planner_metric import baselines, errors, summarise
 
     # one frame moving 1 px/step in x: constant velocity is exact, copying x_t is h px off at step h
     cur = np.zeros((1, 7, 2), np.float32)

@@ -6,13 +6,14 @@ points) at every step; outside the simulator nothing measures them. `OnlineKeypo
 way forge-convert-real does offline, one frame at a time: on the first frame of an episode, the
 annotated hitting and target points (clicked by the operator, as for a recording) and a GrabCut tool
 mask give the 5 tool points (farthest-point sampling from the hitting point); every later frame, the
-converter's default tracker (`forge_datasets.keypoints2d.DEFAULT_TRACKER`; its online loop, e.g.
+converter's default tracker (`forge_datasets.tracking.DEFAULT_TRACKER`; its online loop, e.g.
 `OnlineLocal`, is the offline tracker's loop) moves them and template matching keeps the target. Only the
 target's template differs from the offline conversion: from the first frame, where offline uses the
 recording's median image.
 
 `ForgeOnlineKeypointsStep` is the same as a LeRobot observation processor step (registered as
-`forge_online_keypoints`) for a robot observation pipeline (docs/deploy.md).
+`forge_online_keypoints`) for a robot observation pipeline (docs/deploy.md). Nothing here imports the
+simulator: a robot's machine needs OpenCV and LeRobot only.
 """
 
 from __future__ import annotations
@@ -22,22 +23,22 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
+from lerobot_forge.spec import ENV_STATE_DIM, N_KEYPOINTS, OBS_ENV_STATE, OBS_KEYPOINTS, OBS_KEYPOINTS_VISIBLE
+
+from . import DEFAULT_TRACKER, grabcut_mask, make_tracker, tool_keypoints
+
 
 class OnlineKeypoints:
     """Per episode: `start(frame0, hit_px, target_px)`, then `step(frame)` for every later frame.
     Frames (H, W, 3) uint8 RGB at the policy's image size; points in those pixels (x right, y down)."""
 
     def __init__(self, tracker=None):
-        """tracker: a `forge_datasets.keypoints2d` tracker (default: the converter's default, `DEFAULT_TRACKER`)"""
-        from forge_datasets.keypoints2d import DEFAULT_TRACKER, make_tracker
-
+        """tracker: a `forge_datasets.tracking` tracker (default: the converter's default, `DEFAULT_TRACKER`)"""
         self.tracker = tracker or make_tracker(DEFAULT_TRACKER)
         self._lk = None
         self.environment_state = None
 
     def start(self, frame0: np.ndarray, hit_px, target_px, tool_mask: np.ndarray | None = None) -> dict:
-        from forge_datasets.keypoints2d import grabcut_mask, tool_keypoints
-
         hit, target = np.asarray(hit_px, np.float32), np.asarray(target_px, np.float32)
         h, w = frame0.shape[:2]
         for name, p in (("hit", hit), ("target", target)):
@@ -99,18 +100,18 @@ def _register_step():
                 self._started = True
             else:
                 out = self._tracker.step(frame)
-            return {**observation, "observation.keypoints": out["keypoints"].reshape(-1),
-                    "observation.keypoints_visible": out["keypoints_visible"],
-                    "observation.environment_state": out["environment_state"]}
+            return {**observation, OBS_KEYPOINTS: out["keypoints"].reshape(-1),
+                    OBS_KEYPOINTS_VISIBLE: out["keypoints_visible"],
+                    OBS_ENV_STATE: out["environment_state"]}
 
         def get_config(self) -> dict:
             return {"camera": self.camera, "hit_px": list(self.hit_px), "target_px": list(self.target_px)}
 
         def transform_features(self, features):
             obs = dict(features.get(PipelineFeatureType.OBSERVATION, {}))
-            obs["observation.keypoints"] = PolicyFeature(type=FeatureType.STATE, shape=(14,))
-            obs["observation.keypoints_visible"] = PolicyFeature(type=FeatureType.STATE, shape=(7,))
-            obs["observation.environment_state"] = PolicyFeature(type=FeatureType.ENV, shape=(4,))
+            obs[OBS_KEYPOINTS] = PolicyFeature(type=FeatureType.STATE, shape=(2 * N_KEYPOINTS,))
+            obs[OBS_KEYPOINTS_VISIBLE] = PolicyFeature(type=FeatureType.STATE, shape=(N_KEYPOINTS,))
+            obs[OBS_ENV_STATE] = PolicyFeature(type=FeatureType.ENV, shape=(ENV_STATE_DIM,))
             return {**features, PipelineFeatureType.OBSERVATION: obs}
 
     return ForgeOnlineKeypointsStep

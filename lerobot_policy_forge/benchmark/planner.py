@@ -3,7 +3,7 @@
 Trains (or reuses) the benchmark's stage-1 run, measures every checkpoint it saved with
 `planner_metric` on `--planner-dataset` (episodes from seeds no training build holds), and writes
 benchmarks/results/benchmark_planner.json and docs/figures/planner.png; docs/benchmark.md shows the
-table (benchmark_report).
+table (report.py).
 """
 
 from __future__ import annotations
@@ -28,9 +28,10 @@ def _seeds(root: Path) -> set[int]:
 
 def run_planner(args) -> dict:
     """Train stage 1 (resumable), measure its checkpoints, write the JSON and the figure."""
-    from .benchmark import BenchmarkError, budget, runs, train
+    from .runner import budget, train
+    from .spec import BenchmarkError, runs
 
-    stage1 = runs(args.out, args.preset)["stage1"]
+    stage1 = runs(args.out, args.preset, args.keypoint_history)["stage1"]
     train(stage1, args)
     run_dir = args.out / "runs" / "stage1"
     held_out = args.planner_dataset
@@ -106,7 +107,7 @@ def planner_figure(t: dict, out: Path, w: int = 800, h: int = 360) -> Path:
     """ADE against training step, seen (dashed) and unseen tools; the no-skill plans as flat lines."""
     import cv2
 
-    from .figures import FONT, LINE_COLOURS
+    from .plots import FONT, LINE_COLOURS
 
     curve = t["curve"]
     steps = np.array([c["step"] for c in curve], dtype=float)

@@ -24,6 +24,8 @@ from pathlib import Path
 import numpy as np
 
 from gym_toolhit.overlay import COLOURS  # (hit, target, tool points: as env.render and forge-visualize)
+from lerobot_forge.spec import (KEYPOINTS_FUTURE_IS_PAD, OBS_ENV_STATE, OBS_KEYPOINTS, OBS_KEYPOINTS_FUTURE,
+                                OBS_KEYPOINTS_VISIBLE)
 
 
 class VizError(RuntimeError):
@@ -43,12 +45,12 @@ def log_episode(dataset, episode_index: int, batch_size: int = 32) -> int:
     from lerobot.utils.constants import ACTION, OBS_STATE
 
     feats = dataset.features
-    if "observation.keypoints" not in feats:
+    if OBS_KEYPOINTS not in feats:
         raise VizError(f"{dataset.root} has no observation.keypoints: not a FORGE dataset (forge-build-sim, "
                        "forge-convert-real); for any other dataset use lerobot-dataset-viz")
     cam = dataset.meta.camera_keys[0]
-    k = feats["observation.keypoints"]["shape"][0] // 2
-    point_names = [n.removesuffix("_x") for n in _names(feats, "observation.keypoints", 2 * k)[::2]]
+    k = feats[OBS_KEYPOINTS]["shape"][0] // 2
+    point_names = [n.removesuffix("_x") for n in _names(feats, OBS_KEYPOINTS, 2 * k)[::2]]
     colours = (COLOURS + [(200, 200, 200)] * k)[:k]
     frames = 0
     loader = torch.utils.data.DataLoader(dataset, batch_size=batch_size, num_workers=0)
@@ -62,23 +64,23 @@ def log_episode(dataset, episode_index: int, batch_size: int = 32) -> int:
                 rr.log(ACTION, rr.Scalars(batch[ACTION][i].numpy()))
             if OBS_STATE in batch:
                 rr.log("state", rr.Scalars(batch[OBS_STATE][i].numpy()))
-            kp = batch["observation.keypoints"][i].numpy().reshape(k, 2)
-            vis = (batch["observation.keypoints_visible"][i].numpy() > 0.5 if "observation.keypoints_visible" in batch
+            kp = batch[OBS_KEYPOINTS][i].numpy().reshape(k, 2)
+            vis = (batch[OBS_KEYPOINTS_VISIBLE][i].numpy() > 0.5 if OBS_KEYPOINTS_VISIBLE in batch
                    else np.ones(k, bool))
             rr.log(f"{cam}/keypoints", rr.Points2D(kp[vis], labels=[n for n, v in zip(point_names, vis) if v],
                                                    colors=[c for c, v in zip(colours, vis) if v], radii=1.5))
             for j, name in enumerate(point_names):
                 rr.log(f"keypoints/{name}/x", rr.Scalars(float(kp[j, 0])))
                 rr.log(f"keypoints/{name}/y", rr.Scalars(float(kp[j, 1])))
-            if "observation.keypoints_future" in batch:
-                fut = batch["observation.keypoints_future"][i].numpy().reshape(-1, k, 2)
-                pad = (batch["keypoints_future_is_pad"][i].numpy().astype(bool) if "keypoints_future_is_pad" in batch
+            if OBS_KEYPOINTS_FUTURE in batch:
+                fut = batch[OBS_KEYPOINTS_FUTURE][i].numpy().reshape(-1, k, 2)
+                pad = (batch[KEYPOINTS_FUTURE_IS_PAD][i].numpy().astype(bool) if KEYPOINTS_FUTURE_IS_PAD in batch
                        else np.zeros(len(fut), bool))
                 tracks = [np.concatenate([kp[j : j + 1], fut[~pad, j]]) for j in range(k)]
                 rr.log(f"{cam}/future", rr.LineStrips2D(tracks, colors=colours, radii=0.5,
                                                         labels=[f"{n} t..t+{len(fut)}" for n in point_names]))
-            if "observation.environment_state" in batch:
-                env_state = batch["observation.environment_state"][i].numpy().reshape(-1, 2)[:2]
+            if OBS_ENV_STATE in batch:
+                env_state = batch[OBS_ENV_STATE][i].numpy().reshape(-1, 2)[:2]
                 rr.log(f"{cam}/initial", rr.Points2D(env_state, labels=["hit (t=0)", "target (t=0)"],
                                                      colors=colours[:2], radii=3.0))
             frames += 1

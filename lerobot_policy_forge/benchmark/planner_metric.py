@@ -25,10 +25,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from lerobot_forge.configuration_forge import OBS_KEYPOINTS, OBS_KEYPOINTS_FUTURE
 from lerobot_forge.history import episode_starts
+from lerobot_forge.spec import KEYPOINTS_FUTURE_IS_PAD, OBS_KEYPOINTS, OBS_KEYPOINTS_FUTURE, TOOLS, UNSEEN_TOOLS
 
-from .env_config import UNSEEN_TOOLS
 
 METRICS = ("ade", "fde", "hit")
 
@@ -37,14 +36,13 @@ def load_frames(root: Path, repo_id: str, stride: int = 2, n_obs_steps: int = 1)
     """The evaluation frames of a dataset: images (N, 3, H, W), keypoint history (N, n_obs, K, 2) px (the
     episode's first frame repeated before its start, as LeRobot pads), future (N, H, K, 2), its pad mask
     (N, H), the previous frame's keypoints (N, K, 2) and each frame's tool."""
-    from gym_toolhit.tools import TOOLS
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     ds = LeRobotDataset(repo_id, root=root)
     cols = ds.hf_dataset.with_format("numpy")
     kp_all = np.stack(cols[OBS_KEYPOINTS]).reshape(len(ds), -1, 2).astype(np.float32)
     fut_all = np.stack(cols[OBS_KEYPOINTS_FUTURE]).reshape(len(ds), -1, kp_all.shape[1], 2).astype(np.float32)
-    pad_all = np.stack(cols["keypoints_future_is_pad"]).astype(bool).reshape(len(ds), -1)
+    pad_all = np.stack(cols[KEYPOINTS_FUTURE_IS_PAD]).astype(bool).reshape(len(ds), -1)
     ep = np.asarray(cols["episode_index"]).reshape(-1)
     tool = np.asarray(cols["tool_index"]).reshape(-1)
     start = episode_starts(ep)  # row of each frame's episode start
@@ -109,7 +107,7 @@ def linear_history_plans(train_root: Path, frames: dict, n: int, idx: list[int])
     jointly) to X_{t+1:t+H} - x_t, fitted on the training dataset's frames, applied to the held-out ones."""
     import pyarrow.parquet as pq
 
-    cols = ["observation.keypoints", "observation.keypoints_future", "keypoints_future_is_pad", "episode_index"]
+    cols = [OBS_KEYPOINTS, OBS_KEYPOINTS_FUTURE, KEYPOINTS_FUTURE_IS_PAD, "episode_index"]
     tables = [pq.read_table(f, columns=cols) for f in sorted((Path(train_root) / "data").glob("**/*.parquet"))]
     kp = np.concatenate([np.stack(t.column(cols[0]).to_numpy(zero_copy_only=False)) for t in tables])
     k = kp.shape[1] // 2

@@ -1,6 +1,6 @@
 """docs/benchmark.md and docs/figures/benchmark.png from benchmarks/results/benchmark_*.json.
 
-Written by `forge-benchmark` after every table (and by `python -m lerobot_policy_forge.benchmark_report`):
+Written by `forge-benchmark` after every table (and by `python -m lerobot_policy_forge.benchmark.report`):
 nothing on the page is typed by hand but the prose; every number comes from the JSON files.
 """
 
@@ -11,7 +11,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .benchmark import LABELS, TABLES, table_markdown
+from lerobot_forge.spec import SETTINGS
+
+from .spec import LABELS, TABLES
+from .stats import fmt
 
 TITLES = {"main": "Table 1: unseen-tool success, 4-to-3 (hammer, tobject, pickaxe, mustard -> scoop, shoe, book)",
           "representation": "Table 2: the condition of the execution policy (FM + ...), unseen tools",
@@ -71,7 +74,7 @@ all train for the same `--steps` at the same `--batch-size` on the same episodes
 | `forge` | FORGE: System 2 (`--policy.stage=keypoints`, displacement coordinates, history 8) on all 7 tools' action-free keypoints (run `stage1`, `--stage1-steps`), frozen; System 1 on the 4 seen tools conditioned on System 2's plan X^_{t+1:t+8} (a fresh sample at every visit, perturbed 1-5 px with p = 0.5), the policy's default condition |
 | `forge_full` | the same System 2, System 1 also told the current keypoints x_t (the plan then enters as its motion from x_t: Eq. 5's X_{t:t+H}) and the initial hitting and target points that the baselines are told (`--policy.condition_current_keypoints=true --policy.condition_initial_points=true`) |
 | `fm` | `--policy.variant=fm`: System 1's network end to end, conditioned on the initial hitting and target points |
-| `dp` | LeRobot's own `diffusion`, CPU-sized: no history, ResNet18 from scratch with group norm, U-Net (128, 256, 512), horizon 16 / 8 actions, DDIM 10 steps, the initial points normalised MIN_MAX as the state (an `ENV` entry: LeRobot's diffusion has none and would feed raw pixels; the `cpu` entry of `DP_FLAGS` in `lerobot_policy_forge/benchmark.py`) |
+| `dp` | LeRobot's own `diffusion`, CPU-sized: no history, ResNet18 from scratch with group norm, U-Net (128, 256, 512), horizon 16 / 8 actions, DDIM 10 steps, the initial points normalised MIN_MAX as the state (an `ENV` entry: LeRobot's diffusion has none and would feed raw pixels; the `cpu` entry of `DP_FLAGS` in `lerobot_policy_forge/benchmark/spec.py`) |
 | `atm` | ATM-style (`--policy.variant=atm`): a track predictor (run `stage1_atm`) trained on the same action-free data to predict the future tracks of the 5 tool points only, from the image and those points; System 1 conditioned on the predicted tracks and the initial hitting and target points |
 | `fm_affordance` | `fm` plus the tool's affordance image (side view, hitting region red, grasp green; `python -m forge_datasets.affordance`) through its own image encoder, a time-invariant condition (Appx. A) |
 | `fm_keypoints` | System 1 conditioned on pre-extracted keypoint trajectories (`--policy.variant=gt_keypoints`), with x_t and the initial points as `forge`: in training the demonstration's own future keypoints, perturbed as FORGE's plans are; in evaluation those of an MPPI demonstration planned from the same test seed, from the place along it nearest the current keypoints (`--env.oracle_keypoints=true`: a policy that lags is told the future of the state it is in, not of elapsed time) |
@@ -111,6 +114,42 @@ one is significant the other way, *not held* otherwise.
 """
 
 
+def table_markdown(t: dict) -> str:
+    tools = list(dict.fromkeys(c["tool"] for m in t["methods"].values() for c in m["results"]))
+    head = ["method"] + [f"{tool} S{s}" for tool in tools for s in SETTINGS] + [f"{tool}" for tool in tools] + \
+        ["overall (95 % CI)", "per training seed", "learning curve", "paper"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for name, m in t["methods"].items():
+        by = {(c["tool"], c["setting"]): c for c in m["results"]}
+        row = [LABELS.get(name, name)]
+        row += [f"{by[(tool, s)]['successes'] / by[(tool, s)]['n']:.2f}" if (tool, s) in by else "--"
+                for tool in tools for s in SETTINGS]
+        row += [f"{m['per_tool'][tool]['rate']:.2f}" if tool in m["per_tool"] else "--" for tool in tools]
+        o = m["overall"]
+        row.append(fmt(o["successes"], o["n"]))
+        seeds = m.get("seeds", {})
+        row.append(", ".join(f"{v['successes']}/{v['n']}" for v in seeds.values()) if len(seeds) > 1 else "one seed")
+        curve = m.get("curve", {})
+        row.append(" -> ".join(f"{p['rate']:.2f}" for p in curve.get("points", [])) + f" ({curve['verdict']})"
+                   if curve.get("points") else "--")
+        row.append(f"{t['paper'][name]['avg']:.2f}" if name in t["paper"] else "--")
+        lines.append("| " + " | ".join(row) + " |")
+    if t["table"] == "representation":
+        lines.append("| FM + human video prompts | " + " | ".join(["--"] * (len(head) - 5)) + " | -- | -- |" +
+                     " | not reproducible: no human videos | 0.19 |")
+    return "\n".join(lines)
+
+
+def print_table(t: dict) -> None:
+    print(f"\n{t['table']} ({t['preset']} preset, {t['budget']['steps']} steps x batch {t['budget']['batch_size']}, "
+          f"{t['episodes_per_setting']} episodes per tool x setting)")
+    print(table_markdown(t))
+    for h, v in t["hypotheses"].items():
+        print(f"{h}: {v['verdict']} ({'; '.join(f'{k}: {x['a']} vs {x['b']}, p={x['p_a_gt_b']:.3f}' for k, x in v['tests'].items())})")
+    if t["missing"]:
+        print(f"not run: {', '.join(t['missing'])}")
+
+
 def write_report(results_dir: Path, docs: Path, figure: Path) -> None:
     tables = {}
     for name in TABLES:
@@ -120,7 +159,7 @@ def write_report(results_dir: Path, docs: Path, figure: Path) -> None:
     parts = [INTRO]
     planner = Path(results_dir) / "benchmark_planner.json"
     if planner.exists():
-        from .planner_report import planner_markdown
+        from .planner import planner_markdown
 
         p = json.loads(planner.read_text())
         b = p["budget"]
@@ -169,7 +208,7 @@ def write_report(results_dir: Path, docs: Path, figure: Path) -> None:
             parts.append(f"**Learning curves** (first seed; checkpoints at steps {', '.join(map(str, b['curve_steps']))}, "
                          f"{b['curve_episodes']} rollouts per tool x setting before the last): *converged* when the "
                          "last two points lie inside each other's 95 % interval and the mean loss of the run's last "
-                         "fifth fell less than 5 % from the fifth before (`lerobot_policy_forge/curves.py`).\n")
+                         "fifth fell less than 5 % from the fifth before (`lerobot_policy_forge/benchmark/curves.py`).\n")
             parts.append("| method | success at each checkpoint | loss, last two fifths | verdict |\n|---|---|---|---|")
             for m, c in curved.items():
                 pts = ", ".join(f"{p['step']}: {p['successes']}/{p['n']} = {p['rate']:.2f}" for p in c["points"])
@@ -202,7 +241,7 @@ def write_report(results_dir: Path, docs: Path, figure: Path) -> None:
     loss = Path(figure).parent / "loss.png"
     if loss.exists():
         parts.append("Training loss of FORGE's two stages in this benchmark run (lerobot-train's own log lines; "
-                     "`forge-benchmark` draws it with `python -m lerobot_policy_forge.figures loss`):\n")
+                     "`forge-benchmark` draws it with `python -m lerobot_policy_forge.apps.figures loss`):\n")
         parts.append(f"![training loss](figures/{loss.name})\n")
     Path(docs).parent.mkdir(parents=True, exist_ok=True)
     Path(docs).write_text("\n".join(parts))

@@ -18,7 +18,7 @@ FLAT = 0.05  # relative fall of the mean loss between the last two fifths of a r
 
 
 def loss_flattened(log: Path) -> dict:
-    from .figures import read_loss
+    from .plots import read_loss
 
     try:
         steps, loss = read_loss(log)
@@ -63,7 +63,7 @@ def curve_plot(methods: dict[str, dict], labels: dict[str, str], logs: dict[str,
     """Success against step (95 % intervals) for every method, beside their loss curves."""
     import cv2
 
-    from .figures import FONT, LINE_COLOURS, loss_plot
+    from .plots import FONT, LINE_COLOURS, loss_plot
 
     half = w * 6 // 11
     img = np.full((h, half, 3), 255, np.uint8)

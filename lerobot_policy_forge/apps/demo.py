@@ -29,6 +29,7 @@ from tqdm import tqdm
 
 from gym_toolhit import SETTINGS, TOOLS, ToolHitEnv
 from gym_toolhit.scripted import run_strike
+from lerobot_forge.spec import OBS_KEYPOINTS
 
 from .visualize import quiet_video_encoder
 
@@ -62,10 +63,11 @@ def main(argv: list[str] | None = None) -> None:
     quiet(args.verbose)
     if args.seeds < 1:
         p.error("--seeds must be >= 1")
-    from forge_datasets.build_sim import BuildError, SimBuilder, _parse_list
+    from forge_datasets.build_sim import BuildError, SimBuilder
+    from forge_datasets.cli_args import parse_list
 
     try:
-        mppi_tools = _parse_list(args.mppi_tools, TOOLS, "mppi-tools")
+        mppi_tools = parse_list(args.mppi_tools, TOOLS, "mppi-tools")
     except BuildError as e:
         p.error(str(e))
     args.out.mkdir(parents=True, exist_ok=True)
@@ -140,7 +142,7 @@ def train_and_evaluate(args, root: Path) -> None:
     if runs.exists():
         shutil.rmtree(runs)  # training outputs are recreated on every demo run
     runs.mkdir(parents=True)
-    from forge_datasets.build_sim import split_root
+    from forge_datasets.dataset_format import split_root
 
     data = {"keypoints": ["--dataset.repo_id=local/toolhit_mini", f"--dataset.root={root}"],  # all tools
             "actions": ["--dataset.repo_id=local/toolhit_mini_seen", f"--dataset.root={split_root(root, 'seen')}"]}
@@ -189,7 +191,7 @@ def convert_recordings(out: Path, size: int) -> None:
     convert(["--input", str(recordings), "--format", "folder", "--annotations", str(annotations),
              "--root", str(root), "--repo-id", "local/recordings_forge"])
     ds = LeRobotDataset("local/recordings_forge", root=root)
-    kps = np.stack([np.asarray(k) for k in ds.hf_dataset["observation.keypoints"]]).reshape(-1, 7, 2)  # stored flat
+    kps = np.stack([np.asarray(k) for k in ds.hf_dataset[OBS_KEYPOINTS]]).reshape(-1, 7, 2)  # stored flat
     ep_index = np.asarray(ds.hf_dataset["episode_index"]).ravel()
     for i, e in enumerate(sorted(episodes, key=lambda e: e.name)):  # folders are read in name order
         errors, _ = tracking_errors(e, kps[ep_index == i])

@@ -1,0 +1,91 @@
+"""Judging the benchmark: success cells from lerobot-eval's eval_info.json, rates with Wilson intervals,
+one-sided two-proportion tests, the paper's hypotheses H1-H4, and a table's JSON."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from lerobot_forge.spec import UNSEEN_TOOLS
+
+from .spec import BenchmarkError
+from .stats import fmt, one_sided_p, rate
+
+
+def cells(info_file: Path, tool: str) -> list[dict]:
+    info = json.loads(info_file.read_text())
+    out = []
+    for task in info["per_task"]:
+        succ = [bool(x) for x in task["metrics"]["successes"]]
+        out.append({"tool": task["task_group"], "setting": int(task["task_id"]), "n": len(succ), "successes": sum(succ)})
+    if {c["tool"] for c in out} != {tool}:
+        raise BenchmarkError(f"{info_file} holds another tool than {tool}; delete {info_file.parent} and rerun")
+    return sorted(out, key=lambda c: c["setting"])
+
+def summarise(results: list[dict]) -> dict:
+    per_tool = {}
+    for t in dict.fromkeys(c["tool"] for c in results):
+        mine = [c for c in results if c["tool"] == t]
+        per_tool[t] = rate(sum(c["successes"] for c in mine), sum(c["n"] for c in mine))
+    return {"results": results, "per_tool": per_tool,
+            "overall": rate(sum(c["successes"] for c in results), sum(c["n"] for c in results))}
+
+
+def compare(a: dict, b: dict, tools: list[str] | None = None) -> dict:
+    """a better than b? one-sided two-proportion z-test on the tools both were tested on (or `tools`)."""
+    common = tools or [t for t in a["per_tool"] if t in b["per_tool"]]
+    ka, na = sum(a["per_tool"][t]["successes"] for t in common), sum(a["per_tool"][t]["n"] for t in common)
+    kb, nb = sum(b["per_tool"][t]["successes"] for t in common), sum(b["per_tool"][t]["n"] for t in common)
+    return {"tools": common, "a": fmt(ka, na), "b": fmt(kb, nb), "p_a_gt_b": one_sided_p(ka, na, kb, nb),
+            "p_b_gt_a": one_sided_p(kb, nb, ka, na)}
+
+
+def verdict(tests: list[dict]) -> str:
+    if all(t["p_a_gt_b"] < 0.05 for t in tests):
+        return "held"
+    if any(t["p_b_gt_a"] < 0.05 for t in tests):
+        return "contradicted"
+    return "not held"
+
+
+# (table, key, a, b, test, claim): the claims judged by one test, a better than b
+ONE_TEST_CLAIMS = [
+    ("main", "H3", "forge", "atm", "forge>atm",
+     "keypoint trajectories must be function-aware: FORGE beats the ATM-style generic tracks"),
+    ("main", "full_condition", "forge_full", "forge", "forge_full>forge",
+     "System 1 also told x_t and the initial points beats System 1 on the plan alone (not a paper hypothesis: "
+     "decides the default)"),
+    ("tracking", "tracking_cost", "forge", "forge_tracked", "exact>tracked",
+     "the simulator's exact keypoints beat the online tracker's (what deployment without the simulator costs; "
+     "not a paper hypothesis)"),
+]
+
+
+def hypotheses(table: str, m: dict) -> dict:
+    """The paper's H1-H4 judged on our numbers (one-sided two-proportion z-tests at 0.05)."""
+    out = {}
+
+    def have(*names):
+        return all(n in m for n in names)
+    if table == "main" and have("forge", "fm"):  # judged on FM alone until DP has run (said in the claim)
+        tests = {"forge>fm": compare(m["forge"], m["fm"])}
+        if have("dp"):
+            tests["forge>dp"] = compare(m["forge"], m["dp"])
+        out["H1"] = {"claim": "functional generalization needs an intermediate representation: FORGE beats the "
+                              "end-to-end FM and DP on unseen tools" + ("" if have("dp") else " (DP not run yet: FM only)"),
+                     "tests": tests, "verdict": verdict(list(tests.values())) + ("" if have("dp") else " against FM")}
+    for tab, key, a, b, name, claim in ONE_TEST_CLAIMS:
+        if table == tab and have(a, b):
+            t = compare(m[a], m[b])
+            out[key] = {"claim": claim, "tests": {name: t}, "verdict": verdict([t])}
+    if table == "representation" and have("fm", "fm_affordance", "fm_keypoints"):
+        tests = [compare(m["fm_keypoints"], m["fm_affordance"]), compare(m["fm_keypoints"], m["fm"])]
+        out["H2"] = {"claim": "keypoint trajectories are the best condition: FM + keypoints beats FM + affordance "
+                              "image and FM", "tests": {"fm_keypoints>fm_affordance": tests[0], "fm_keypoints>fm": tests[1]},
+                     "verdict": verdict(tests)}
+    if table == "diversity" and have("forge_1to6", "forge_4to3", "forge_6to1"):
+        tests = [compare(m["forge_4to3"], m["forge_1to6"], list(UNSEEN_TOOLS)), compare(m["forge_6to1"], m["forge_4to3"], ["book"])]
+        out["H4"] = {"claim": "success grows with action-labelled tool diversity (compared on the tools both are "
+                              "tested on: 4-to-3 vs 1-to-6 on scoop, shoe, book; 6-to-1 vs 4-to-3 on book)",
+                     "tests": {"4to3>1to6": tests[0], "6to1>4to3": tests[1]}, "verdict": verdict(tests)}
+    return out

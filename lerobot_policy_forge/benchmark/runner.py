@@ -1,0 +1,303 @@
+"""Running the benchmark: its datasets (the seen split, Tab. 3's subsets), one lerobot-train per run and
+one lerobot-eval per tool and checkpoint, all resumable (a finished step is skipped, a killed one resumed
+or redone); `run_table` trains and evaluates what a table needs, seed after seed."""
+
+from __future__ import annotations
+
+import json
+import re
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from lerobot_forge.spec import CONFIG_VERSION, OBS_ENV_STATE, OBS_IMAGE, OBS_KEYPOINTS, OBS_KEYPOINTS_FUTURE
+
+from .results import cells, hypotheses, summarise
+from .spec import DIVERSITY_SPLITS, EVAL_TAGS, PAPER, BenchmarkError, Method, Run, methods, runs, seeded, seeded_name
+
+BIN = Path(sys.executable).parent
+
+
+# ---------------------------------------------------------------------- datasets
+def dataset_of(name: str, args) -> tuple[str, Path]:
+    """(repo_id, root) of a training set."""
+    from forge_datasets.dataset_format import split_root
+
+    if name == "full":
+        return args.repo_id, args.dataset
+    if name == "seen":
+        return f"{args.repo_id}_seen", split_root(args.dataset, "seen")
+    return f"{args.repo_id}_{name}", args.out / "data" / name
+
+
+def make_split(name: str, args) -> None:
+    """OUT/data/NAME: the episodes of DIVERSITY_SPLITS[name]'s tools, by LeRobot's split_dataset (own stats)."""
+    from lerobot.datasets.dataset_tools import split_dataset
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    _, root = dataset_of(name, args)
+    if (root / "meta" / "info.json").exists():
+        return
+    splits = json.loads((args.dataset / "meta" / "toolhit_splits.json").read_text())["episode_ranges_per_tool"]
+    present = [t for t in DIVERSITY_SPLITS[name] if t in splits]  # all of them in a full build
+    if not present:
+        raise BenchmarkError(f"--dataset {args.dataset} has no {DIVERSITY_SPLITS[name]} episodes; build all 7 tools "
+                             "(forge-build-sim --tools all)")
+    episodes = [i for t in present for i in range(*splits[t])]
+    scratch = args.out / "data" / f"{name}.tmp"
+    if scratch.exists():
+        shutil.rmtree(scratch)
+    split_dataset(LeRobotDataset(args.repo_id, root=args.dataset), {name: episodes}, output_dir=scratch)
+    root.parent.mkdir(parents=True, exist_ok=True)
+    (scratch / name).rename(root)
+    shutil.rmtree(scratch)
+
+
+def check_dataset(args) -> None:
+    from forge_datasets.dataset_format import split_root
+
+    for d in (args.dataset, split_root(args.dataset, "seen")):
+        if not (d / "meta" / "info.json").exists():
+            raise BenchmarkError(f"{d} is not a LeRobotDataset; build it with forge-build-sim --tools all "
+                                 f"--settings 1,2,3 --root {args.dataset}")
+    info = json.loads((args.dataset / "meta" / "info.json").read_text())
+    needed = [OBS_KEYPOINTS, OBS_KEYPOINTS_FUTURE, OBS_ENV_STATE]
+    missing = [k for k in needed if k not in info["features"]]
+    if missing:
+        raise BenchmarkError(f"--dataset {args.dataset} lacks {missing}: rebuild it with this forge-build-sim")
+    splits = args.dataset / "meta" / "toolhit_splits.json"
+    if not splits.exists():
+        raise BenchmarkError(f"--dataset {args.dataset} has no meta/toolhit_splits.json: pass a forge-build-sim --root")
+
+
+# ---------------------------------------------------------------------- training
+def last_step(run_dir: Path) -> int:
+    f = run_dir / "checkpoints" / "last" / "training_state" / "training_step.json"
+    return json.loads(f.read_text())["step"] if f.exists() else 0
+
+
+def log_speed(log: Path) -> dict:
+    """Mean update and data-loading seconds per step from lerobot-train's own log lines."""
+    updt, data = [], []
+    if log.exists():
+        for m in re.finditer(r"updt_s:([0-9.]+) data_s:([0-9.]+)", log.read_text(errors="replace")):
+            updt.append(float(m.group(1)))
+            data.append(float(m.group(2)))
+    return {"updt_s": sum(updt) / len(updt) if updt else None, "data_s": sum(data) / len(data) if data else None,
+            "log_lines": len(updt)}
+
+
+def curve_steps(steps: int, args) -> list[int]:
+    """The checkpoints a learning curve evaluates: --curve's fractions of the budget, and the budget."""
+    return sorted({max(1, round(f * steps)) for f in args.curve} | {steps})
+
+
+def save_freq(steps: int, args) -> int:
+    """Checkpoint every --save-freq steps, refined so that every learning-curve step is saved."""
+    from math import gcd
+
+    f = min(args.save_freq, steps)
+    for s in curve_steps(steps, args):
+        f = gcd(f, s)
+    return f
+
+
+def run_steps(name: str, args) -> int:
+    """A run's budget: --stage1-steps for the System 2 runs (stage1, stage1_atm), --steps for the rest."""
+    return args.stage1_steps if name.startswith("stage1") else args.steps
+
+
+def train(run: Run, args) -> None:
+    run_dir, log = args.out / "runs" / run.name, args.out / "logs" / f"{run.name}.log"
+    done, steps = last_step(run_dir), run_steps(run.name, args)
+    if done >= steps:
+        return
+    for need in run.needs:
+        if last_step(args.out / "runs" / need) < run_steps(need, args):
+            raise BenchmarkError(f"run {run.name} needs {need}, which is not finished")
+    if run.data not in ("full", "seen"):
+        make_split(run.data, args)
+    if run.name == "fm_affordance" and not (args.out / "affordance" / "index.json").exists():
+        from forge_datasets.affordance import write_affordance_dir
+
+        write_affordance_dir(args.out / "affordance")
+    log.parent.mkdir(parents=True, exist_ok=True)
+    if done > 0:
+        print(f"  {run.name}: resuming at step {done}/{steps} (log {log})", flush=True)
+        cmd = [str(BIN / args.trainer), "--resume=true",
+               f"--config_path={run_dir / 'checkpoints' / 'last' / 'pretrained_model' / 'train_config.json'}"]
+    else:
+        if run_dir.exists():
+            shutil.rmtree(run_dir)  # killed before its first checkpoint: nothing to keep
+        print(f"  {run.name}: training {steps} steps (log {log})", flush=True)
+        repo_id, root = dataset_of(run.data, args)
+        sized = [f"--policy.scheduler_decay_steps={steps}"] if "--policy.type=forge" in run.flags else []
+        if "--policy.type=diffusion" in run.flags:
+            info = json.loads((root / "meta" / "info.json").read_text())
+            side = min(info["features"][OBS_IMAGE]["shape"][:2])
+            crop = int(round(side * 7 / 8))
+            sized.append(f"--policy.crop_shape=[{crop},{crop}]")
+        cmd = [str(BIN / args.trainer), f"--dataset.repo_id={repo_id}", f"--dataset.root={root}", *run.flags,
+               *sized, f"--steps={steps}", f"--batch_size={args.batch_size}",
+               f"--save_freq={save_freq(steps, args)}", f"--log_freq={args.log_freq}",
+               f"--policy.device={args.device}", "--policy.push_to_hub=false", "--wandb.enable=false",
+               f"--num_workers={args.num_workers}", f"--seed={run.seed or args.seeds[0]}", f"--output_dir={run_dir}"]
+    t = time.time()
+    with open(log, "a") as f:
+        f.write(f"\n$ {' '.join(cmd)}\n")
+        f.flush()
+        rc = subprocess.run(cmd, stdout=f, stderr=subprocess.STDOUT, cwd=args.out).returncode
+    if rc != 0 or last_step(run_dir) < steps:
+        raise BenchmarkError(f"{args.trainer} for {run.name} failed (exit {rc}); see the end of {log}; rerun the same "
+                             "command to continue from its last checkpoint")
+    wall = run_dir / "benchmark_wall_s.json"
+    prev = json.loads(wall.read_text())["wall_s"] if wall.exists() else 0.0
+    wall.write_text(json.dumps({"wall_s": prev + time.time() - t}))
+    print(f"  {run.name}: trained in {time.time() - t:.0f} s", flush=True)
+
+
+# ---------------------------------------------------------------------- evaluation
+
+
+def eval_dir(method: Method, tool: str, args, run: str | None = None, step: int | None = None) -> Path:
+    tag = (run or method.run) + "".join(EVAL_TAGS[f] for f in method.env_flags) + (f"@{step}" if step else "")
+    return args.out / "eval" / tag / tool
+
+
+def evaluate(method: Method, tool: str, args, run: str | None = None, step: int | None = None,
+             episodes: int | None = None) -> Path:
+    """lerobot-eval of run `run` (default: the method's) at checkpoint `step` (default: its last) on `tool`."""
+    out = eval_dir(method, tool, args, run, step)
+    info = out / "eval_info.json"
+    if info.exists():
+        return info
+    if out.exists():
+        shutil.rmtree(out)  # a killed evaluation: redo it
+    checkpoint = f"{step:06d}" if step else "last"
+    model = args.out / "runs" / (run or method.run) / "checkpoints" / checkpoint / "pretrained_model"
+    log = args.out / "logs" / f"eval_{out.parent.name}_{tool}.log"
+    n = episodes or args.episodes_per_setting
+    shape = json.loads((model / "config.json").read_text())["input_features"][OBS_IMAGE]["shape"]
+    # as trained; the videos lerobot-eval writes at the same size (rendering them at 256 px was a third of a rollout)
+    size = [f"--env.observation_height={shape[1]}", f"--env.observation_width={shape[2]}",
+            f"--env.visualization_height={shape[1]}", f"--env.visualization_width={shape[2]}"]
+    cmd = [str(BIN / "lerobot-eval"), f"--policy.path={model}", f"--policy.device={args.device}", "--env.type=toolhit",
+           *size,
+           f"--env.tools=[{tool}]", f"--env.settings=[{','.join(map(str, args.eval_settings))}]", *method.env_flags,
+           f"--eval.n_episodes={n}", f"--eval.batch_size={min(args.eval_batch, n)}", "--eval.use_async_envs=false",
+           f"--seed={args.eval_seed}", f"--output_dir={out}"]
+    t = time.time()
+    with open(log, "w") as f:
+        f.write(f"$ {' '.join(cmd)}\n")
+        f.flush()
+        rc = subprocess.run(cmd, stdout=f, stderr=subprocess.STDOUT, cwd=args.out).returncode
+    if rc != 0 or not info.exists():
+        raise BenchmarkError(f"lerobot-eval of {method.name} on {tool} failed (exit {rc}); see the end of {log}")
+    print(f"  {method.name}: evaluated {out.parent.name} on {tool} in {time.time() - t:.0f} s", flush=True)
+    return info
+
+
+def budget(args) -> dict:
+    return {"steps": args.steps, "stage1_steps": args.stage1_steps, "batch_size": args.batch_size,
+            "seeds": args.seeds, "curve_steps": curve_steps(args.steps, args), "curve_episodes": args.curve_episodes,
+            "trainer": args.trainer, "eval_jobs": args.eval_jobs, "keypoint_history": args.keypoint_history,
+            "note": "every action policy trains --steps at --batch-size; FORGE's and ATM-style's System 2 "
+                    "(stage 1) --stage1-steps on the action-free data besides"}
+
+def build_table(table: str, names: list[str], args, evaluated: dict[str, dict]) -> dict:
+    ms = {n: evaluated[n] for n in names if n in evaluated}
+    speed = {}
+    own = {seeded_name(methods(args.out)[n].run, s, args) for n in names for s in args.seeds}
+    for r in sorted(own | ({"stage1", "stage1_atm"} if table == "main" else set())):
+        run_dir = args.out / "runs" / r
+        if (run_dir / "benchmark_wall_s.json").exists():
+            speed[r] = {**log_speed(args.out / "logs" / f"{r}.log"),
+                        "wall_s": json.loads((run_dir / "benchmark_wall_s.json").read_text())["wall_s"]}
+    from forge_datasets.dataset_format import dataset_identity, split_root
+
+    seen = json.loads((split_root(args.dataset, "seen") / "meta" / "info.json").read_text())
+    episodes = [json.loads(x) for x in (args.dataset / "meta" / "toolhit_episodes.jsonl").read_text().splitlines()
+                if x.strip()] if (args.dataset / "meta" / "toolhit_episodes.jsonl").exists() else []
+    per_group = sorted({sum(1 for e in episodes if (e["tool"], e["setting"]) == g)
+                        for g in {(e["tool"], e["setting"]) for e in episodes}})
+    # the dataset by repo id, size and content hash, never by a local path (meaningless on another machine)
+    dataset = {**dataset_identity(args.dataset, args.repo_id), "seen_episodes": seen["total_episodes"],
+               "episodes_per_tool_setting": per_group[0] if len(per_group) == 1 else per_group}
+    return {"table": table, "preset": args.preset, "config_version": CONFIG_VERSION, "dataset": dataset,
+            "budget": budget(args),
+            "episodes_per_setting": args.episodes_per_setting, "eval_seed": args.eval_seed,
+            "methods": ms, "missing": [n for n in names if n not in ms], "paper": PAPER[table],
+            "hypotheses": hypotheses(table, ms), "training": speed}
+
+def run_table(table: str, names: list[str], args) -> dict:
+    """Train and evaluate what `table` needs (resumable), one seed after the other (each seed's runs, then
+    their evaluations, --eval-jobs at a time), so that a session cut short leaves whole seeds; returns the table."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    all_runs, all_methods = runs(args.out, args.preset, args.keypoint_history), methods(args.out)
+    print(f"{table}: {args.steps} steps x batch {args.batch_size} per action policy (System 2 runs "
+          f"{args.stage1_steps}), seeds {','.join(map(str, args.seeds))}, trainer {args.trainer}", flush=True)
+    cells_of: dict[str, dict[int, list]] = {n: {} for n in names}
+    curves: dict[str, dict[int, list]] = {n: {} for n in names}
+    evaluation: dict[str, dict] = {}  # run -> lerobot-eval's own seconds, rollouts
+    for seed in args.seeds:
+        needed: list[Run] = []
+        for n in names:
+            r = all_runs[all_methods[n].run]
+            for dep in [all_runs[d] for d in r.needs] + [seeded(r, seed, args)]:
+                if dep.name not in [x.name for x in needed]:
+                    needed.append(dep)
+        for r in needed:
+            train(r, args)
+        jobs = []  # (method, tool, run, step, episodes)
+        for n in names:
+            m = all_methods[n]
+            run = seeded(all_runs[m.run], seed, args).name
+            jobs += [(n, tool, run, None, None) for tool in m.tools]
+            if seed == args.seeds[0]:  # the learning curve: the first seed's earlier checkpoints
+                for step in curve_steps(args.steps, args)[:-1]:
+                    jobs += [(n, tool, run, step, args.curve_episodes) for tool in m.tools]
+        with ThreadPoolExecutor(args.eval_jobs) as pool:
+            done = list(pool.map(lambda j: evaluate(all_methods[j[0]], j[1], args, j[2], j[3], j[4]), jobs))
+        for (n, tool, run, step, _), info in zip(jobs, done):
+            e = evaluation.setdefault(run, {"eval_s": 0.0, "rollouts": 0, "lerobot_eval_calls": 0})
+            overall = json.loads(info.read_text())["overall"]
+            e["eval_s"] += overall.get("eval_s", 0.0)
+            e["rollouts"] += overall["n_episodes"]
+            e["lerobot_eval_calls"] += 1
+            if step is None:
+                cells_of[n].setdefault(seed, []).extend(cells(info, tool))
+            if seed == args.seeds[0]:
+                curves[n].setdefault(step or args.steps, []).extend(cells(info, tool))
+    evaluated = {}
+    for n in names:
+        pooled = [c for seed in args.seeds for c in cells_of[n][seed]]
+        evaluated[n] = summarise(pooled)
+        evaluated[n]["seeds"] = {str(seed): summarise(cells_of[n][seed])["overall"] for seed in args.seeds}
+        run = all_runs[all_methods[n].run].name
+        from .curves import learning_curve
+
+        evaluated[n]["curve"] = learning_curve(curves[n], args.out / "logs" / f"{run}.log")
+    t = build_table(table, names, args, evaluated)
+    t["evaluation"] = evaluation
+    t["wall"] = benchmark_wall(args, set(evaluation) | set(t["training"]))
+    return t
+
+
+def benchmark_wall(args, run_names: set[str]) -> dict:
+    """The benchmark's wall clock, from its files: the first log line of its runs' training to the last
+    evaluation written (so a resumed or re-printed benchmark reports the time its work took)."""
+    from datetime import datetime
+
+    starts = []
+    for r in run_names:
+        log = args.out / "logs" / f"{r}.log"
+        m = re.search(r"INFO (\d{4}-\d\d-\d\d \d\d:\d\d:\d\d)", log.read_text(errors="replace")) if log.exists() else None
+        if m:
+            starts.append(datetime.strptime(m.group(1), "%Y-%m-%d %H:%M:%S").timestamp())
+    ends = [f.stat().st_mtime for r in run_names for f in (args.out / "eval").glob(f"{r}*/*/eval_info.json")]
+    if not starts or not ends:
+        return {}
+    return {"wall_s": max(ends) - min(starts), "note": "first training log line to the last evaluation written"}
