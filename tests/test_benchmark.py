@@ -313,3 +313,14 @@ def test_loss_curves_count_steps_past_lerobots_rounding_and_resumes(tmp_path):
     steps, loss = read_loss(log)
     assert steps.tolist() == [500, 1000, 1500, 2000, 2500, 3000]
     assert loss.tolist() == [0.5, 1.0, 1.5, 2.0, 2.5, 3.0]
+
+
+def test_the_page_pools_each_tool_and_setting_over_the_seeds():
+    """Two seeds' cells of the same tool x setting (3/10 and 7/10) read 0.50 on the page, not the last seed's."""
+    from lerobot_policy_forge.benchmark.report import table_markdown
+    from lerobot_policy_forge.benchmark.results import summarise
+
+    cells = [{"tool": "book", "setting": 1, "n": 10, "successes": 3}, {"tool": "book", "setting": 1, "n": 10, "successes": 7}]
+    m = {**summarise(cells), "seeds": {"1": {"successes": 3, "n": 10}, "2": {"successes": 7, "n": 10}}}
+    row = table_markdown({"table": "main", "methods": {"fm": m}, "paper": {}}).splitlines()[2].split(" | ")
+    assert row[1] == "0.50" and "10/20" in row[-4], row

@@ -120,7 +120,11 @@ def table_markdown(t: dict) -> str:
         ["overall (95 % CI)", "per training seed", "learning curve", "paper"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for name, m in t["methods"].items():
-        by = {(c["tool"], c["setting"]): c for c in m["results"]}
+        by: dict[tuple, dict] = {}  # a cell per (tool, setting), pooled over the training seeds' cells
+        for cell in m["results"]:
+            b = by.setdefault((cell["tool"], cell["setting"]), {"successes": 0, "n": 0})
+            b["successes"] += cell["successes"]
+            b["n"] += cell["n"]
         row = [LABELS.get(name, name)]
         row += [f"{by[(tool, s)]['successes'] / by[(tool, s)]['n']:.2f}" if (tool, s) in by else "--"
                 for tool in tools for s in SETTINGS]
