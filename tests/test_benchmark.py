@@ -324,3 +324,14 @@ def test_the_page_pools_each_tool_and_setting_over_the_seeds():
     m = {**summarise(cells), "seeds": {"1": {"successes": 3, "n": 10}, "2": {"successes": 7, "n": 10}}}
     row = table_markdown({"table": "main", "methods": {"fm": m}, "paper": {}}).splitlines()[2].split(" | ")
     assert row[1] == "0.50" and "10/20" in row[-4], row
+
+
+def test_the_page_sets_system_2_variants_side_by_side():
+    from lerobot_policy_forge.benchmark.report import planner_variants
+
+    def table(history, ade):
+        return {"budget": {"keypoint_history": history}, "verdict": {"ade_ratio": ade / 3.2, "hit_ratio": 0.9, "plans": False},
+                "curve": [{"step": 8, "one_sample": {"unseen": {"ade": ade, "hit": 2.9}}}]}
+    assert planner_variants([table("absolute", 2.5)]) == ""  # one System 2: nothing to compare
+    rows = planner_variants([table("absolute", 2.5), table("relative", 2.6)]).splitlines()[-2:]
+    assert rows[0].startswith("| absolute | 8 | 2.50 | 0.78 |") and rows[1].startswith("| relative | 8 | 2.60 | 0.81 |")

@@ -179,3 +179,13 @@ def test_no_second_copy_of_a_constant(module):
             if len([n for n in names if n in tools]) >= 3:
                 bad.append(f"line {node.lineno}: a list of tools {names} (use spec.TOOLS / SEEN_TOOLS / UNSEEN_TOOLS)")
     assert not bad, f"{MODULES[module].relative_to(REPO)}:\n" + "\n".join(bad)
+
+
+def test_every_package_folder_is_installed():
+    """pyproject's `packages` lists every folder of ours that holds an __init__.py (a subpackage left out
+    works in the editable checkout and is missing from the wheel)."""
+    import tomllib
+
+    listed = set(tomllib.loads((REPO / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"])
+    folders = {m for m, f in MODULES.items() if f.name == "__init__.py"}
+    assert folders <= listed, f"add {sorted(folders - listed)} to [tool.setuptools] packages in pyproject.toml"

@@ -154,6 +154,23 @@ def print_table(t: dict) -> None:
         print(f"not run: {', '.join(t['missing'])}")
 
 
+def planner_variants(tables: list[dict]) -> str:
+    """System 2 trained other ways (benchmark_planner_*.json beside benchmark_planner.json, e.g. from
+    forge-benchmark --table planner --keypoint-history relative --results-dir ...), side by side at their
+    last checkpoint: one sample on the unseen tools against copying x_t."""
+    if len(tables) < 2:
+        return ""
+    lines = ["System 2 variants, last checkpoint, unseen tools (one sample; ratio to copying x_t):\n",
+             "| keypoint history | stage-1 steps | ADE px | ratio | hitting point px | ratio | plans (<= 0.7x)? |",
+             "|---|---|---|---|---|---|---|"]
+    for t in tables:
+        last, v = t["curve"][-1], t["verdict"]
+        one = last["one_sample"]["unseen"]
+        lines.append(f"| {t['budget'].get('keypoint_history', 'absolute')} | {last['step']} | {one['ade']:.2f} | "
+                     f"{v['ade_ratio']:.2f} | {one['hit']:.2f} | {v['hit_ratio']:.2f} | {'yes' if v['plans'] else 'no'} |")
+    return "\n".join(lines) + "\n"
+
+
 def write_report(results_dir: Path, docs: Path, figure: Path) -> None:
     tables = {}
     for name in TABLES:
@@ -173,6 +190,8 @@ def write_report(results_dir: Path, docs: Path, figure: Path) -> None:
                      f"{b['batch_size']}.\n")
         parts.append(planner_markdown(p) + "\n")
         parts.append("![System 2's plan error against training step](figures/planner.png)\n")
+        parts.append(planner_variants([p, *[json.loads(v.read_text()) for v in
+                                            sorted(Path(results_dir).glob("benchmark_planner_*.json"))]]))
     for name in TABLES:
         parts.append(f"## {TITLES[name]}\n")
         t = tables.get(name)
