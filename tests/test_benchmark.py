@@ -335,3 +335,20 @@ def test_the_page_sets_system_2_variants_side_by_side():
     assert planner_variants([table("absolute", 2.5)]) == ""  # one System 2: nothing to compare
     rows = planner_variants([table("absolute", 2.5), table("relative", 2.6)]).splitlines()[-2:]
     assert rows[0].startswith("| absolute | 8 | 2.50 | 0.78 |") and rows[1].startswith("| relative | 8 | 2.60 | 0.81 |")
+
+
+def test_a_system_2_run_of_another_keypoint_history_is_refused(tmp_path):
+    """OUT's stage1 is reused when finished; asking for the other --keypoint-history must not relabel it."""
+    from types import SimpleNamespace
+
+    from lerobot_policy_forge.benchmark.runner import check_keypoint_history
+    from lerobot_policy_forge.benchmark.spec import BenchmarkError, Run
+
+    model = tmp_path / "runs" / "stage1" / "checkpoints" / "last" / "pretrained_model"
+    model.mkdir(parents=True)
+    (model / "config.json").write_text(json.dumps({"type": "forge"}))  # saved before the field: absolute
+    run = Run("stage1", "full", [])
+    check_keypoint_history(run, tmp_path / "runs" / "stage1", SimpleNamespace(keypoint_history="absolute"))
+    with pytest.raises(BenchmarkError, match="trained with --keypoint-history absolute.*use another --out"):
+        check_keypoint_history(run, tmp_path / "runs" / "stage1", SimpleNamespace(keypoint_history="relative"))
+    check_keypoint_history(Run("fm", "seen", []), tmp_path / "runs" / "stage1", SimpleNamespace(keypoint_history="relative"))

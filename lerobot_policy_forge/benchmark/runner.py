@@ -109,9 +109,21 @@ def run_steps(name: str, args) -> int:
     return args.stage1_steps if name.startswith("stage1") else args.steps
 
 
+def check_keypoint_history(run: Run, run_dir: Path, args) -> None:
+    """A System 2 run already in OUT (finished or resumed) is reused: refuse it when it was trained with
+    another --keypoint-history than asked for, rather than report its plans under the wrong label."""
+    saved = run_dir / "checkpoints" / "last" / "pretrained_model" / "config.json"
+    if run.name.startswith("stage1") and saved.exists():
+        had = json.loads(saved.read_text()).get("keypoint_history", "absolute")  # absent: saved before the field
+        if had != args.keypoint_history:
+            raise BenchmarkError(f"run {run.name} in {run_dir} was trained with --keypoint-history {had}, this "
+                                 f"benchmark asks for {args.keypoint_history}: use another --out (or delete {run_dir})")
+
+
 def train(run: Run, args) -> None:
     run_dir, log = args.out / "runs" / run.name, args.out / "logs" / f"{run.name}.log"
     done, steps = last_step(run_dir), run_steps(run.name, args)
+    check_keypoint_history(run, run_dir, args)
     if done >= steps:
         return
     for need in run.needs:
