@@ -136,6 +136,20 @@ class MPPIPlanner:
             dd.mocap_pos[:] = d.mocap_pos
             dd.mocap_quat[:] = d.mocap_quat
 
+    def snapshot(self) -> dict:
+        """The planner's state mid-episode (stage, warm-start sequence, random generator): with the env's
+        own (gym_toolhit.state.snapshot), what continuing the episode exactly needs."""
+        return {"stage": self.stage, "nominal": self.nominal.copy(), "z0": self.z0,
+                "rng": self.rng.bit_generator.state}
+
+    def restore(self, state: dict, rng: np.random.Generator | None = None) -> None:
+        """Put a `snapshot` back; `rng` replaces its random generator (another draw of the same planner)."""
+        self.stage, self.nominal, self.z0 = state["stage"], state["nominal"].copy(), state["z0"]
+        if rng is None:
+            rng = np.random.default_rng()
+            rng.bit_generator.state = state["rng"]
+        self.rng = rng
+
     # ----------------------------------------------------------------- quantities and rewards
     def _quantities(self, hit: np.ndarray, prev: np.ndarray) -> dict[str, np.ndarray]:
         """hit, prev: (..., 3) hitting point now and one control step before."""
