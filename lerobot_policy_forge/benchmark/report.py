@@ -171,6 +171,53 @@ def planner_variants(tables: list[dict]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def floor_markdown(f: dict) -> str:
+    """benchmarks/planner_floor.py's JSON: the expert's own spread of futures, the floor under a planner's error."""
+    s = f["summary"]
+    groups = [g for g in ("seen", "unseen") if s.get(g, {}).get("frames")]
+    if not groups:
+        return ""
+    lines = ["**How low can a plan's error go?** The demonstrations come from MPPI, a sampling planner: from one "
+             "state, another run of it with other random draws moves the tool otherwise, so the recorded future is "
+             "one draw. `benchmarks/planner_floor.py` restores the simulator and the planner (its stage, warm start "
+             "and generator) at held-out frames, replays the recorded future bit for bit (replay check: "
+             f"{max(e['replay_max_abs_px'] for e in f['episodes']):.3g} px), and re-runs MPPI 8 steps with fresh draws: "
+             "the error left to a planner that knows the full state, far more than System 2's image and history "
+             f"(`{f['command']}`; {sum(s[g]['episodes'] for g in groups)} episodes):\n",
+             "| tools | frames | copying x_t ADE / hit | one expert re-run ADE / hit (x copy) | mean of the re-runs ADE / hit (x copy) |",
+             "|---|---|---|---|---|"]
+    for g in groups:
+        x = s[g]
+        lines.append(f"| {g} | {x['frames']} | {x['copy']['ade']:.2f} / {x['copy']['hit']:.2f} | "
+                     f"{x['oracle_sample']['ade']:.2f} / {x['oracle_sample']['hit']:.2f} "
+                     f"({x['oracle_sample']['ade_ratio_to_copy']:.2f}x / {x['oracle_sample']['hit_ratio_to_copy']:.2f}x) | "
+                     f"{x['oracle_mean']['ade']:.2f} / {x['oracle_mean']['hit']:.2f} "
+                     f"({x['oracle_mean']['ade_ratio_to_copy']:.2f}x / {x['oracle_mean']['hit_ratio_to_copy']:.2f}x) |")
+    lines.append("\nA planner that samples the expert's own distribution given the full state scores the middle "
+                 "column; one that sees less (System 2 sees an image and 8 frames of keypoints) can only do worse "
+                 "in expectation; the mean of the re-runs estimates the best point prediction given the full state.\n")
+    return "\n".join(lines)
+
+
+def one_session_markdown(o: dict) -> str:
+    """benchmarks/one_session.py's JSON: did the page's two commands fit one session?"""
+    h = lambda sec: f"{sec / 3600:.2f} h"  # noqa: E731
+    train = ", ".join(f"{k} {v / 60:.0f}" for k, v in o["training_wall_s"].items())
+    same = all(o["rates_same_as_reference"].values())
+    note = f"; {o['note']}" if o.get("note") else ""
+    return (f"**One session.** The two commands at the top of this page, run from a fresh checkout by "
+            f"`bash benchmarks/one_session.sh LOG` ({o['machine']}; {o['started']} to {o['finished']}{note}): "
+            f"the build {h(o['build_s'])}, the benchmark {h(o['benchmark_s'])} (training runs, min: {train}; "
+            f"{o['evaluation_clock_total_s'] / 60:.0f} min of lerobot-eval's clock, 2 at a time), "
+            f"**{h(o['total_s'])} in all**: {'within' if o['within_aim_2_5h'] else 'over'} the aim of 2.5 h, "
+            f"{'inside' if o['fits_session_3h'] else 'outside'} a 3-hour session. The build "
+            f"{'held the same bytes as' if o['dataset_same_as_reference'] else 'differed from'} the committed one "
+            f"(content hash); the rates {'were the same' if same else 'differed'} "
+            f"({', '.join(f'{k} {v['overall']}' for k, v in o['rates'].items())}; committed: "
+            f"{', '.join(f'{k} {v['overall']}' for k, v in o['reference_rates'].items() if v)}). "
+            f"`python benchmarks/one_session.py --log LOG` writes `benchmarks/results/one_session.json`.\n")
+
+
 def write_report(results_dir: Path, docs: Path, figure: Path) -> None:
     tables = {}
     for name in TABLES:
@@ -192,6 +239,9 @@ def write_report(results_dir: Path, docs: Path, figure: Path) -> None:
         parts.append("![System 2's plan error against training step](figures/planner.png)\n")
         parts.append(planner_variants([p, *[json.loads(v.read_text()) for v in
                                             sorted(Path(results_dir).glob("benchmark_planner_*.json"))]]))
+    floor = Path(results_dir) / "planner_floor.json"
+    if floor.exists():
+        parts.append(floor_markdown(json.loads(floor.read_text())))
     for name in TABLES:
         parts.append(f"## {TITLES[name]}\n")
         t = tables.get(name)
@@ -257,6 +307,9 @@ def write_report(results_dir: Path, docs: Path, figure: Path) -> None:
                          f"lerobot-eval's own clock ({t['budget'].get('eval_jobs', 2)} at a time)."
                          + (f" The whole table took {t['wall']['wall_s'] / 60:.0f} min of wall clock on this machine "
                             f"({t['wall']['note']})." if t.get("wall") else "") + "\n")
+        session = Path(results_dir) / "one_session.json"
+        if name == "main" and session.exists():
+            parts.append(one_session_markdown(json.loads(session.read_text())))
     speed = Path(results_dir) / "training_speed.json"
     if speed.exists():
         parts.append(budget_markdown(json.loads(speed.read_text()), tables.get("main")))
