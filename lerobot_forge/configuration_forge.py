@@ -57,6 +57,11 @@ class ForgeConfig(PreTrainedConfig):
     # step's offset from it in motion units, (x_{t-k} - x_t) / keypoint_motion_scale (absolute points spread
     # ~5x more than a step's motion: the motion the history shows is a small difference of large inputs)
     keypoint_history: str = "absolute"
+    # System 2's training only: every sample's image and all its keypoints (history and future) moved by one
+    # random whole-pixel offset in [-N, N] (the image edge-padded; DP's random crop with the points moved
+    # along), so the image encoder cannot tell an episode by where things are to the pixel; 0: off.
+    # Displacement targets are unchanged by it. Nothing at inference.
+    keypoint_shift_augment: int = 0
     # System 1's keypoint condition starts at the current step, [x_t, X^_{t+1:t+H}] (Eq. 5's X_{t:t+H}),
     # instead of the plan X^_{t+1:t+H} alone (variants forge, atm, gt_keypoints); with displacement
     # coordinates the plan enters as its motion from x_t, (X^ - x_t) / keypoint_motion_scale. Off by
@@ -145,6 +150,8 @@ class ForgeConfig(PreTrainedConfig):
             raise ValueError(f"policy.keypoint_history={self.keypoint_history!r}: choose one of {KEYPOINT_HISTORY}")
         if self.keypoint_motion_scale is not None and not self.keypoint_motion_scale > 0:
             raise ValueError(f"policy.keypoint_motion_scale must be > 0 (normalised units), got {self.keypoint_motion_scale}")
+        if self.keypoint_shift_augment < 0:
+            raise ValueError(f"policy.keypoint_shift_augment must be >= 0 pixels (0: off), got {self.keypoint_shift_augment}")
         if self.plan_cache_reuse < 0:
             raise ValueError(f"policy.plan_cache_reuse must be >= 0 (0: no cache), got {self.plan_cache_reuse}")
         if self.affordance_size < 8:

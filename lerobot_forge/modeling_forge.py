@@ -21,6 +21,7 @@ from lerobot.policies.pretrained import PreTrainedPolicy
 from lerobot.utils.constants import ACTION, OBS_STATE
 from torch import Tensor
 
+from .augment import shift_augment
 from .configuration_forge import ForgeConfig
 from .history import HistoryTable
 from .loading import (affordance_images, affordance_of, load_keypoint_model, motion_scale_from_dataset,
@@ -261,7 +262,11 @@ class ForgePolicy(PreTrainedPolicy):
             mask = None
             if KEYPOINTS_FUTURE_IS_PAD in batch:
                 mask = (~batch[KEYPOINTS_FUTURE_IS_PAD].bool()).view(future.shape[0], c.horizon, 1, 1)
-            loss = self.keypoint_flow.loss(image, kp_hist[:, :, idx], future, mask, reduction)
+            kp_in = kp_hist[:, :, idx]
+            if c.keypoint_shift_augment:
+                image, (kp_in, future) = shift_augment(image, [kp_in, future], c.keypoint_shift_augment,
+                                                       self.px_scale)
+            loss = self.keypoint_flow.loss(image, kp_in, future, mask, reduction)
             return loss, {"loss_keypoints": loss.mean().item()}
         plan = self._plan(batch, image, kp_hist, training=True)
         state = self._history(batch, OBS_STATE, 2, training=True) if c.state_dim else None
