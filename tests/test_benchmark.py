@@ -94,9 +94,14 @@ def test_every_method_trains_and_evaluates_then_a_rerun_only_prints(two_tools, h
     assert set(last) >= {"one_sample", "mean_of_n", "copy", "constant_velocity", "linear_history"}
     assert set(last["copy"]) == {"hammer", "book", "seen", "unseen", "all"}
     assert planner["planner_dataset"]["seed_offset"] == 50000 and (tmp_path / "planner.png").stat().st_size > 1000
+    # the last checkpoint also on the episodes it trained on (memorising or underfitting?)
+    gap = planner["training_gap"]
+    assert [r["step"] for r in gap["curve"]] == [1, 2, 3, 4] and gap["frames"] > 0 and gap["episodes"] == 2
+    g = gap["curve"][-1]
+    assert set(g["one_sample"]) == {"seen", "unseen"} and g["copy"]["unseen"]["held_out"] == last["copy"]["unseen"]["ade"]
     page = (tmp_path / "benchmark.md").read_text()
     assert "Table 1" in page and "human video prompts" in page and (tmp_path / "benchmark.png").stat().st_size > 1000
-    assert "Does it plan?" in page
+    assert "Does it plan?" in page and "training episodes, one in" in page
     before = {p: p.stat().st_mtime for p in work.rglob("model.safetensors")}
     again = bench(two_tools, tmp_path, "--table", "all", "--planner-dataset", str(held_out))
     assert again.returncode == 0, again.stderr[-3000:]
@@ -329,12 +334,15 @@ def test_the_page_pools_each_tool_and_setting_over_the_seeds():
 def test_the_page_sets_system_2_variants_side_by_side():
     from lerobot_policy_forge.benchmark.report import planner_variants
 
-    def table(history, ade):
-        return {"budget": {"keypoint_history": history}, "verdict": {"ade_ratio": ade / 3.2, "hit_ratio": 0.9, "plans": False},
+    def table(history, ade, **shift):
+        return {"budget": {"keypoint_history": history, **shift},
+                "verdict": {"ade_ratio": ade / 3.2, "hit_ratio": 0.9, "plans": False},
                 "curve": [{"step": 8, "one_sample": {"unseen": {"ade": ade, "hit": 2.9}}}]}
     assert planner_variants([table("absolute", 2.5)]) == ""  # one System 2: nothing to compare
-    rows = planner_variants([table("absolute", 2.5), table("relative", 2.6)]).splitlines()[-2:]
-    assert rows[0].startswith("| absolute | 8 | 2.50 | 0.78 |") and rows[1].startswith("| relative | 8 | 2.60 | 0.81 |")
+    rows = planner_variants([table("absolute", 2.5), table("relative", 2.6), table("absolute", 2.2, keypoint_shift=4)])
+    rows = rows.splitlines()[-3:]
+    assert rows[0].startswith("| absolute | 0 | 8 | 2.50 | 0.78 |") and rows[1].startswith("| relative | 0 | 8 | 2.60 | 0.81 |")
+    assert rows[2].startswith("| absolute | 4 | 8 | 2.20 | 0.69 |")
 
 
 def test_a_system_2_run_of_another_keypoint_history_is_refused(tmp_path):
@@ -347,8 +355,13 @@ def test_a_system_2_run_of_another_keypoint_history_is_refused(tmp_path):
     model = tmp_path / "runs" / "stage1" / "checkpoints" / "last" / "pretrained_model"
     model.mkdir(parents=True)
     (model / "config.json").write_text(json.dumps({"type": "forge"}))  # saved before the field: absolute
-    run = Run("stage1", "full", [])
-    check_keypoint_history(run, tmp_path / "runs" / "stage1", SimpleNamespace(keypoint_history="absolute"))
+    run, run_dir = Run("stage1", "full", []), tmp_path / "runs" / "stage1"
+    asked = lambda history="absolute", shift=0: SimpleNamespace(keypoint_history=history, keypoint_shift=shift)  # noqa: E731
+    check_keypoint_history(run, run_dir, asked())
     with pytest.raises(BenchmarkError, match="trained with --keypoint-history absolute.*use another --out"):
-        check_keypoint_history(run, tmp_path / "runs" / "stage1", SimpleNamespace(keypoint_history="relative"))
-    check_keypoint_history(Run("fm", "seen", []), tmp_path / "runs" / "stage1", SimpleNamespace(keypoint_history="relative"))
+        check_keypoint_history(run, run_dir, asked("relative"))
+    with pytest.raises(BenchmarkError, match="trained with --keypoint-shift 0, this benchmark asks for 4"):
+        check_keypoint_history(run, run_dir, asked(shift=4))
+    (model / "config.json").write_text(json.dumps({"type": "forge", "keypoint_shift_augment": 4}))
+    check_keypoint_history(run, run_dir, asked(shift=4))
+    check_keypoint_history(Run("fm", "seen", []), run_dir, asked("relative"))

@@ -76,6 +76,9 @@ def parse_args(argv=None):
     p.add_argument("--keypoint-history", default="absolute", choices=["absolute", "relative"],
                    help="System 2's --policy.keypoint_history (stage 2 takes it from stage 1): absolute points, or "
                         "offsets from x_t in motion units (docs/policy.md)")
+    p.add_argument("--keypoint-shift", type=int, default=0,
+                   help="System 2's training augmentation --policy.keypoint_shift_augment: the image and its "
+                        "keypoints moved by one random offset of up to N pixels (0: off; docs/policy.md)")
     p.add_argument("--batch-size", type=int, default=64)
     p.add_argument("--save-freq", type=int, default=250, help="checkpoint every N steps (a kill loses < N steps)")
     p.add_argument("--log-freq", type=int, default=50)
@@ -126,6 +129,8 @@ def parse_args(argv=None):
         p.error("--seeds is a comma list of integers, --curve a comma list of fractions in (0, 1)")
     if not args.seeds or len(set(args.seeds)) < len(args.seeds):
         p.error(f"--seeds {args.seeds}: give distinct integers")
+    if args.keypoint_shift < 0:
+        p.error(f"--keypoint-shift {args.keypoint_shift}: a whole number of pixels >= 0 (0: off)")
     if any(not 0 < f < 1 for f in args.curve):
         p.error(f"--curve {args.curve}: fractions of --steps in (0, 1) (the last checkpoint is always evaluated)")
     if args.num_workers is None:
@@ -182,8 +187,9 @@ def main(argv: list[str] | None = None) -> None:
                 old = json.loads(path.read_text())
                 ob = old.get("budget", {})
                 same = (ob.get("steps"), ob.get("stage1_steps"), old.get("preset"), old.get("config_version"),
-                        ob.get("keypoint_history", "absolute")) == \
-                    (args.steps, args.stage1_steps, args.preset, t["config_version"], args.keypoint_history)
+                        ob.get("keypoint_history", "absolute"), ob.get("keypoint_shift", 0)) == \
+                    (args.steps, args.stage1_steps, args.preset, t["config_version"], args.keypoint_history,
+                     args.keypoint_shift)
                 if same:
                     t["methods"] = {**{k: v for k, v in old["methods"].items() if k not in t["methods"]},
                                     **t["methods"]}

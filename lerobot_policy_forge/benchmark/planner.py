@@ -31,7 +31,7 @@ def run_planner(args) -> dict:
     from .runner import budget, train
     from .spec import BenchmarkError, runs
 
-    stage1 = runs(args.out, args.preset, args.keypoint_history)["stage1"]
+    stage1 = runs(args.out, args.preset, args.keypoint_history, args.keypoint_shift)["stage1"]
     train(stage1, args)
     run_dir = args.out / "runs" / "stage1"
     held_out = args.planner_dataset
@@ -54,6 +54,7 @@ def run_planner(args) -> dict:
     cache.parent.mkdir(parents=True, exist_ok=True)
     curve = planner_curve(run_dir, frames, cache, args.planner_samples, extra)
     curve = [c for c in curve if c["step"] <= args.stage1_steps]
+    gap = training_gap(args, run_dir, frames["frames"], cfg["n_obs_steps"], idx, curve)
     out = {"table": "planner", "preset": args.preset, "budget": budget(args), "run": "stage1",
            "dataset": {"repo_id": args.repo_id, "episodes": json.loads((args.dataset / "meta" / "info.json").read_text())["total_episodes"]},
            "planner_dataset": {"repo_id": f"local/{held_out.name}", "episodes": frames["episodes"],
@@ -61,7 +62,7 @@ def run_planner(args) -> dict:
                                "samples": args.planner_samples,
                                "seed_offset": json.loads((held_out / "meta" / "forge_build.json").read_text()).get("seed_offset", 0)
                                if (held_out / "meta" / "forge_build.json").exists() else None},
-           "curve": curve, "verdict": verdict(curve[-1])}
+           "curve": curve, "verdict": verdict(curve[-1]), "training_gap": gap}
     args.results_dir.mkdir(parents=True, exist_ok=True)
     path = args.results_dir / "benchmark_planner.json"
     path.write_text(json.dumps(out, indent=1))
@@ -70,6 +71,49 @@ def run_planner(args) -> dict:
     print(planner_markdown(out))
     print(f"wrote {path} and {figure}")
     return out
+
+
+def training_gap(args, run_dir: Path, n_held_out: int, n_obs_steps: int, idx: list[int], curve: list[dict]) -> dict:
+    """Every checkpoint also on episodes it trained on (the training build, about as many frames as the
+    held-out ones), beside its held-out errors: a planner that keeps improving there while it stalls on
+    new episodes memorises them; one no better there underfits. The linear fit is then in-sample too.
+    Cached like the curve."""
+    info = json.loads((args.dataset / "meta" / "info.json").read_text())
+    stride = max(1, round(info["total_frames"] / max(n_held_out, 1)))
+    print(f"planner: the checkpoints on one training frame in {stride}", flush=True)
+    frames = load_frames(args.dataset, args.repo_id, stride, n_obs_steps)
+    extra = {"linear_history": linear_history_plans(args.dataset, frames, n_obs_steps - 1, idx)} if n_obs_steps > 1 else {}
+    sig = hashlib.sha1(f"train|{args.dataset}|{info['total_frames']}|{stride}|{args.planner_samples}|"
+                       f"{sorted(extra)}".encode()).hexdigest()[:10]
+    train = {c["step"]: c for c in planner_curve(run_dir, frames, args.out / "planner" / f"stage1_{sig}.json",
+                                                 args.planner_samples, extra)}
+    rows = []
+    for c in curve:
+        t = train[c["step"]]
+        rows.append({"step": c["step"], **{k: {g: {"train": t[k][g]["ade"], "held_out": c[k][g]["ade"]}
+                                                for g in ("seen", "unseen") if g in t[k] and g in c[k]}
+                                            for k in ("one_sample", "mean_of_n", "copy", "linear_history")
+                                            if k in t and k in c}})
+    return {"frames": frames["frames"], "episodes": frames["episodes"], "stride": stride, "curve": rows}
+
+
+def gap_markdown(gap: dict) -> str:
+    last = gap["curve"][-1]
+    lines = [f"On episodes it trained on ({gap['frames']} frames of {gap['episodes']} training episodes, one in "
+             f"{gap['stride']}) against the held-out ones, ADE px, training / held-out (the linear fit is in-sample "
+             "on the training episodes too):\n",
+             "| step | one sample, seen | one sample, unseen | mean of the samples, unseen | linear fit, unseen | copy, unseen |",
+             "|---|---|---|---|---|---|"]
+    for r in gap["curve"]:
+        cell = lambda k, g: (f"{r[k][g]['train']:.2f} / {r[k][g]['held_out']:.2f}"  # noqa: E731
+                             if k in r and g in r[k] else "--")
+        lines.append(f"| {r['step']} | {cell('one_sample', 'seen')} | {cell('one_sample', 'unseen')} | "
+                     f"{cell('mean_of_n', 'unseen')} | {cell('linear_history', 'unseen')} | {cell('copy', 'unseen')} |")
+    if "unseen" in last.get("one_sample", {}):
+        u = last["one_sample"]["unseen"]
+        lines.append(f"\nAt step {last['step']} one sample is {u['held_out'] / u['train']:.1f}x as far off on new "
+                     "episodes of the unseen tools as on the ones it trained on.")
+    return "\n".join(lines)
 
 
 def planner_markdown(t: dict) -> str:
@@ -100,6 +144,8 @@ def planner_markdown(t: dict) -> str:
         u = {k: c[k]["unseen"] for k in PLANS if k in c}
         lines.append(f"| {c['step']} | {u['one_sample']['ade']:.2f} | {u["mean_of_n"]['ade']:.2f} | "
                      f"{u['one_sample']['hit']:.2f} | {u['copy']['ade']:.2f} | {u['constant_velocity']['ade']:.2f} |")
+    if t.get("training_gap"):
+        lines.append("\n" + gap_markdown(t["training_gap"]))
     return "\n".join(lines)
 
 

@@ -31,6 +31,8 @@ the next 8 displacements on the history's displacements (fitted on the training 
 the future the keypoint history alone predicts, with no image). Seen: hammer, tobject, pickaxe,
 mustard; unseen: scoop, shoe, book (System 2 trains on all 7 tools' action-free data, as the paper's
 stage 1; the episodes here are new). The paper's System 2 is judged by one sample (FORGE acts on one).
+The last checkpoint is also measured on as many frames of the episodes it trained on: a planner far
+better there than on new episodes has memorised its training set.
 """
 
 INTRO = """# Benchmark: the paper's three tables on ToolHit
@@ -59,7 +61,8 @@ finished benchmark only rewrites the tables. Other options: `--table
 main|representation|diversity|tracking|planner|all`, `--methods` (a subset of rows, merged into the
 table's JSON when the budget matches), `--preset cpu|paper`, `--stage1-steps` (System 2's, twice
 `--steps` by default as the paper's 240k vs 120k), `--planner-dataset` (held-out episodes for the
-planner table), `--batch-size`, `--eval-seed` (1000; the builder's seeds are >= 100000, so
+planner table), `--keypoint-history` and `--keypoint-shift` (System 2's history input and training
+augmentation, docs/policy.md), `--batch-size`, `--eval-seed` (1000; the builder's seeds are >= 100000, so
 evaluation never replays a training episode), `--eval-jobs` (lerobot-eval processes at once, 2),
 `--device`.
 
@@ -161,12 +164,13 @@ def planner_variants(tables: list[dict]) -> str:
     if len(tables) < 2:
         return ""
     lines = ["System 2 variants, last checkpoint, unseen tools (one sample; ratio to copying x_t):\n",
-             "| keypoint history | stage-1 steps | ADE px | ratio | hitting point px | ratio | plans (<= 0.7x)? |",
-             "|---|---|---|---|---|---|---|"]
+             "| keypoint history | shift augmentation (px) | stage-1 steps | ADE px | ratio | hitting point px | ratio | plans (<= 0.7x)? |",
+             "|---|---|---|---|---|---|---|---|"]
     for t in tables:
         last, v = t["curve"][-1], t["verdict"]
         one = last["one_sample"]["unseen"]
-        lines.append(f"| {t['budget'].get('keypoint_history', 'absolute')} | {last['step']} | {one['ade']:.2f} | "
+        lines.append(f"| {t['budget'].get('keypoint_history', 'absolute')} | {t['budget'].get('keypoint_shift', 0)} | "
+                     f"{last['step']} | {one['ade']:.2f} | "
                      f"{v['ade_ratio']:.2f} | {one['hit']:.2f} | {v['hit_ratio']:.2f} | {'yes' if v['plans'] else 'no'} |")
     return "\n".join(lines) + "\n"
 

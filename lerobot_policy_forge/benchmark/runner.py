@@ -111,13 +111,18 @@ def run_steps(name: str, args) -> int:
 
 def check_keypoint_history(run: Run, run_dir: Path, args) -> None:
     """A System 2 run already in OUT (finished or resumed) is reused: refuse it when it was trained with
-    another --keypoint-history than asked for, rather than report its plans under the wrong label."""
+    another --keypoint-history or --keypoint-shift than asked for, rather than report its plans under the
+    wrong label."""
     saved = run_dir / "checkpoints" / "last" / "pretrained_model" / "config.json"
     if run.name.startswith("stage1") and saved.exists():
-        had = json.loads(saved.read_text()).get("keypoint_history", "absolute")  # absent: saved before the field
-        if had != args.keypoint_history:
-            raise BenchmarkError(f"run {run.name} in {run_dir} was trained with --keypoint-history {had}, this "
-                                 f"benchmark asks for {args.keypoint_history}: use another --out (or delete {run_dir})")
+        cfg = json.loads(saved.read_text())
+        # absent: saved before the field, trained as its default
+        for flag, field, default, asked in (("--keypoint-history", "keypoint_history", "absolute", args.keypoint_history),
+                                            ("--keypoint-shift", "keypoint_shift_augment", 0, args.keypoint_shift)):
+            had = cfg.get(field, default)
+            if had != asked:
+                raise BenchmarkError(f"run {run.name} in {run_dir} was trained with {flag} {had}, this benchmark "
+                                     f"asks for {asked}: use another --out (or delete {run_dir})")
 
 
 def train(run: Run, args) -> None:
@@ -215,6 +220,7 @@ def budget(args) -> dict:
     return {"steps": args.steps, "stage1_steps": args.stage1_steps, "batch_size": args.batch_size,
             "seeds": args.seeds, "curve_steps": curve_steps(args.steps, args), "curve_episodes": args.curve_episodes,
             "trainer": args.trainer, "eval_jobs": args.eval_jobs, "keypoint_history": args.keypoint_history,
+            "keypoint_shift": args.keypoint_shift,
             "note": "every action policy trains --steps at --batch-size; FORGE's and ATM-style's System 2 "
                     "(stage 1) --stage1-steps on the action-free data besides"}
 
@@ -248,7 +254,7 @@ def run_table(table: str, names: list[str], args) -> dict:
     their evaluations, --eval-jobs at a time), so that a session cut short leaves whole seeds; returns the table."""
     from concurrent.futures import ThreadPoolExecutor
 
-    all_runs, all_methods = runs(args.out, args.preset, args.keypoint_history), methods(args.out)
+    all_runs, all_methods = runs(args.out, args.preset, args.keypoint_history, args.keypoint_shift), methods(args.out)
     print(f"{table}: {args.steps} steps x batch {args.batch_size} per action policy (System 2 runs "
           f"{args.stage1_steps}), seeds {','.join(map(str, args.seeds))}, trainer {args.trainer}", flush=True)
     cells_of: dict[str, dict[int, list]] = {n: {} for n in names}

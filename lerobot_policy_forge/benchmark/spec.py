@@ -118,9 +118,10 @@ def methods(out: Path) -> dict[str, Method]:
     }
 
 
-def runs(out: Path, preset: str, keypoint_history: str = "absolute") -> dict[str, Run]:
-    """Every training run; `keypoint_history` is System 2's (forge-benchmark --keypoint-history), which
-    stage 2 takes from its stage 1."""
+def runs(out: Path, preset: str, keypoint_history: str = "absolute", keypoint_shift: int = 0) -> dict[str, Run]:
+    """Every training run; `keypoint_history` and `keypoint_shift` are System 2's (forge-benchmark
+    --keypoint-history, --keypoint-shift): stage 2 takes the first from its stage 1, the second is
+    stage-1 training alone."""
     from lerobot_forge.presets import train_flags
 
     def forge(stage: str) -> list[str]:
@@ -132,10 +133,11 @@ def runs(out: Path, preset: str, keypoint_history: str = "absolute") -> dict[str
         return f"--policy.keypoint_model_path={out / 'runs' / name / 'checkpoints' / 'last' / 'pretrained_model'}"
 
     s2 = forge("actions")
+    s1 = [*forge("keypoints"), f"--policy.keypoint_history={keypoint_history}",
+          f"--policy.keypoint_shift_augment={keypoint_shift}"]
     return {
-        "stage1": Run("stage1", "full", [*forge("keypoints"), f"--policy.keypoint_history={keypoint_history}"]),
-        "stage1_atm": Run("stage1_atm", "full", [*forge("keypoints"), f"--policy.keypoint_history={keypoint_history}",
-                                                 "--policy.variant=atm"]),
+        "stage1": Run("stage1", "full", s1),
+        "stage1_atm": Run("stage1_atm", "full", [*s1, "--policy.variant=atm"]),
         "forge": Run("forge", "seen", [*s2, stage1("stage1"), *PLAN_ONLY], ["stage1"]),
         "forge_full": Run("forge_full", "seen", [*s2, stage1("stage1"), *FULL_CONDITION], ["stage1"]),
         "fm": Run("fm", "seen", [*s2, "--policy.variant=fm"]),
