@@ -135,9 +135,9 @@ def summarise(episodes: list[dict]) -> dict:
         return out
 
     groups = {t: [e for e in episodes if e["tool"] == t] for t in TOOLS}
-    return {**{t: pool(g) for t, g in groups.items() if g},
-            "seen": pool([e for e in episodes if e["tool"] not in UNSEEN_TOOLS]),
-            "unseen": pool([e for e in episodes if e["tool"] in UNSEEN_TOOLS])}
+    groups["seen"] = [e for e in episodes if e["tool"] not in UNSEEN_TOOLS]
+    groups["unseen"] = [e for e in episodes if e["tool"] in UNSEEN_TOOLS]
+    return {name: pool(g) for name, g in groups.items() if g}  # a group with no episode (e.g. --tools) is left out
 
 
 def main() -> None:

@@ -31,7 +31,7 @@ the next 8 displacements on the history's displacements (fitted on the training 
 the future the keypoint history alone predicts, with no image). Seen: hammer, tobject, pickaxe,
 mustard; unseen: scoop, shoe, book (System 2 trains on all 7 tools' action-free data, as the paper's
 stage 1; the episodes here are new). The paper's System 2 is judged by one sample (FORGE acts on one).
-The last checkpoint is also measured on as many frames of the episodes it trained on: a planner far
+Every checkpoint is also measured on as many frames of the episodes it trained on: a planner far
 better there than on new episodes has memorised its training set.
 """
 
