@@ -98,7 +98,11 @@ class ForgeConfig(PreTrainedConfig):
     num_blocks: int = 3  # residual MLP blocks per velocity network
     time_embed_dim: int = 64  # sinusoidal embedding of the flow time tau
 
-    num_inference_steps: int = 10  # integration steps from noise (tau = 0) to data (tau = 1)
+    num_inference_steps: int = 10  # System 1's integration steps from noise (tau = 0) to data (tau = 1)
+    # System 2's integration steps of its plan (docs/policy.md, "How System 2 samples"): one Euler step lands
+    # on the network's estimate of the mean future, closer to the recorded one than a many-step draw
+    # (benchmarks/planner_sampling.py). None: num_inference_steps, what a checkpoint saved without this field used
+    keypoint_inference_steps: int | None = 1
     integrator: str = "euler"  # "euler" | "midpoint"
     # stage 2: System 2 is frozen and in eval mode, so its condition (image and keypoint encoders) of a
     # frame never changes: it is computed once per frame (cached by the frame's dataset index, checked
@@ -159,6 +163,9 @@ class ForgeConfig(PreTrainedConfig):
         for name in ("n_obs_steps", "horizon", "num_keypoints", "chunk_size", "n_action_steps", "num_inference_steps"):
             if getattr(self, name) < 1:
                 raise ValueError(f"policy.{name} must be >= 1, got {getattr(self, name)}")
+        if self.keypoint_inference_steps is not None and self.keypoint_inference_steps < 1:
+            raise ValueError(f"policy.keypoint_inference_steps must be >= 1 (or unset: policy.num_inference_steps), "
+                             f"got {self.keypoint_inference_steps}")
         if self.n_action_steps > self.chunk_size:
             raise ValueError(f"policy.n_action_steps ({self.n_action_steps}) must be <= policy.chunk_size ({self.chunk_size})")
         if self.integrator not in ("euler", "midpoint"):

@@ -61,10 +61,12 @@ def saved_config_json(path, hub: dict | None = None) -> dict:
 
 
 def upgrade_legacy_config(config: ForgeConfig, raw: dict) -> None:
-    """A version-1 config.json (no config_version) lacks the fields version 2 added, which draccus then
-    fills with version 2's defaults; restore what version 1 meant by them."""
+    """A config.json saved before a field existed is filled by draccus with today's default; restore what the
+    code that saved it did (version 1, no config_version: the fields version 2 added; later fields one by one)."""
     if "keypoint_history" not in raw:  # saved before the relative history: E_kp read absolute points
         config.keypoint_history = "absolute"
+    if "keypoint_inference_steps" not in raw:  # saved before System 2 had its own step count: it used System 1's
+        config.keypoint_inference_steps = None
     if "config_version" in raw:
         return
     for name, value in LEGACY_V1.items():

@@ -105,9 +105,14 @@ class KeypointFlow(nn.Module):
     def sample_from(self, cond: Tensor, current: Tensor, generator: torch.Generator | None = None) -> Tensor:
         """A plan (B, H, K, 2), normalised, from a computed condition (B, cond_dim) and x_t (B, K, 2)."""
         shape = (cond.shape[0], *self.sample_shape)
-        x = integrate(lambda x, t: self.velocity(x, t, cond), shape, self.cfg.num_inference_steps,
+        x = integrate(lambda x, t: self.velocity(x, t, cond), shape, self.inference_steps,
                       self.cfg.integrator, cond.device, generator)
         return self.from_flow(x, current)
+
+    @property
+    def inference_steps(self) -> int:
+        """The plan's integration steps: keypoint_inference_steps, else System 1's num_inference_steps."""
+        return self.cfg.keypoint_inference_steps or self.cfg.num_inference_steps
 
     def sample(self, image: Tensor, kp_hist: Tensor, generator: torch.Generator | None = None) -> Tensor:
         """A plan (B, H, K, 2), normalised: one sample of Eq. 2 for the current image and history."""

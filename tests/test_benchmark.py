@@ -241,7 +241,8 @@ def test_bad_flags_are_one_line_errors(tmp_path):
                            (["--stage1-steps", "0"], "--stage1-steps must be >= 1"),
                            (["--seeds", "1,1"], "give distinct integers"),
                            (["--seeds", "a"], "comma list of integers"),
-                           (["--curve", "1.5"], "fractions of --steps in (0, 1)")]:
+                           (["--curve", "1.5"], "fractions of --steps in (0, 1)"),
+                           (["--keypoint-steps", "0"], "--keypoint-steps 0: integration steps >= 1")]:
         proc = subprocess.run([str(BIN / "forge-benchmark"), "--dataset", str(tmp_path), "--out", str(tmp_path / "o"),
                                *extra], capture_output=True, text=True, timeout=120)
         assert proc.returncode != 0 and message in proc.stderr.strip().splitlines()[-1], proc.stderr
@@ -341,8 +342,11 @@ def test_the_page_sets_system_2_variants_side_by_side():
     assert planner_variants([table("absolute", 2.5)]) == ""  # one System 2: nothing to compare
     rows = planner_variants([table("absolute", 2.5), table("relative", 2.6), table("absolute", 2.2, keypoint_shift=4)])
     rows = rows.splitlines()[-3:]
-    assert rows[0].startswith("| absolute | 0 | 8 | 2.50 | 0.78 |") and rows[1].startswith("| relative | 0 | 8 | 2.60 | 0.81 |")
-    assert rows[2].startswith("| absolute | 4 | 8 | 2.20 | 0.69 |")
+    assert rows[0].startswith("| absolute | 0 | 8 | 10 | 2.50 | 0.78 |") and rows[1].startswith("| relative | 0 | 8 | 10 | 2.60 | 0.81 |")
+    assert rows[2].startswith("| absolute | 4 | 8 | 10 | 2.20 | 0.69 |")
+    one_step = table("absolute", 2.3)
+    one_step["curve"][-1]["system2_steps"] = 1  # how the planner table sampled it (--keypoint-steps 1)
+    assert "| absolute | 0 | 8 | 1 | 2.30 |" in planner_variants([table("absolute", 2.5), one_step])
 
 
 def test_a_system_2_run_of_another_keypoint_history_is_refused(tmp_path):
@@ -365,3 +369,67 @@ def test_a_system_2_run_of_another_keypoint_history_is_refused(tmp_path):
     (model / "config.json").write_text(json.dumps({"type": "forge", "keypoint_shift_augment": 4}))
     check_keypoint_history(run, run_dir, asked(shift=4))
     check_keypoint_history(Run("fm", "seen", []), run_dir, asked("relative"))
+
+
+def test_keypoint_steps_reach_every_run_that_acts_on_system_2s_plans_and_a_reused_run_is_checked(tmp_path):
+    """--keypoint-steps N samples the plans FORGE and ATM-style act on in N steps; a finished run in OUT
+    sampled another way is refused, not relabelled; the rows record how their plans were sampled."""
+    from types import SimpleNamespace
+
+    from lerobot_policy_forge.benchmark.runner import check_keypoint_history, system2_steps
+    from lerobot_policy_forge.benchmark.spec import BenchmarkError, runs
+
+    flag = "--policy.keypoint_inference_steps=1"
+    all_runs = runs(tmp_path, "cpu", keypoint_steps=1)
+    acting = {n for n, r in all_runs.items() if flag in r.flags}
+    assert acting == {"forge", "forge_full", "atm", "forge_1to6", "forge_6to1"}, acting
+    assert not any("keypoint_inference_steps" in f for r in runs(tmp_path, "cpu").values() for f in r.flags)
+    from lerobot_policy_forge.benchmark.cli import parse_args
+
+    default = parse_args(["--dataset", str(tmp_path), "--out", str(tmp_path / "o")])
+    assert (default.keypoint_steps, default.keypoint_shift) == (1, 4)  # spelled out: the policy's default, the shift
+
+    run_dir = tmp_path / "runs" / "forge"
+    model = run_dir / "checkpoints" / "last" / "pretrained_model"
+    model.mkdir(parents=True)
+    saved = model / "config.json"
+    saved.write_text(json.dumps({"type": "forge", "variant": "forge", "num_inference_steps": 10}))  # before the field
+    assert system2_steps(saved) == 10
+    asked = SimpleNamespace(keypoint_history="absolute", keypoint_shift=0)
+    with pytest.raises(BenchmarkError, match="samples System 2's plans in 10 steps.*--keypoint-steps 1: use another --out"):
+        check_keypoint_history(all_runs["forge"], run_dir, asked)
+    saved.write_text(json.dumps({"type": "forge", "variant": "forge", "num_inference_steps": 10,
+                                 "keypoint_inference_steps": 1}))
+    check_keypoint_history(all_runs["forge"], run_dir, asked)
+    assert system2_steps(saved) == 1
+    saved.write_text(json.dumps({"type": "forge", "variant": "fm", "num_inference_steps": 10}))
+    assert system2_steps(saved) is None  # FM has no System 2
+
+
+def test_rows_of_another_system_2_merge_with_their_own_label(tmp_path):
+    """A FORGE row rerun with another System 2 (--keypoint-shift/--keypoint-steps) joins the table's other
+    rows of the same action-policy budget, each row that acted on plans saying which System 2; another
+    action-policy budget replaces the table."""
+    from lerobot_policy_forge.benchmark.report import table_markdown
+    from lerobot_policy_forge.benchmark.runner import merge_rows
+
+    def row(k):
+        return {"results": [{"tool": "book", "setting": 1, "n": 10, "successes": k}], "per_tool": {"book": {"rate": k / 10}},
+                "overall": {"successes": k, "n": 10, "rate": k / 10, "ci95": [0.0, 1.0]}}
+    old = {"table": "main", "preset": "cpu", "config_version": 2, "paper": {},
+           "budget": {"steps": 4000, "stage1_steps": 8000, "keypoint_shift": 0},
+           "methods": {"forge": row(3), "fm": row(2), "atm": row(1)}, "training": {"fm": {}}}
+    s2 = {"keypoint_history": "absolute", "keypoint_shift": 4, "stage1_steps": 8000, "steps": 1}
+    new = {**old, "budget": {**old["budget"], "keypoint_shift": 4}, "methods": {"forge": {**row(5), "system2": s2}},
+           "training": {"forge": {}}}
+    t = merge_rows(old, new, tmp_path)
+    assert list(t["methods"]) == ["fm", "atm", "forge"] and t["methods"]["forge"]["overall"]["successes"] == 5
+    assert "system2" not in t["methods"]["fm"]  # FM acts on no plan
+    assert t["methods"]["atm"]["system2"] == {"keypoint_history": "absolute", "keypoint_shift": 0, "stage1_steps": 8000,
+                                              "steps": 10}
+    assert set(t["training"]) == {"fm", "forge"}
+    page = table_markdown(t)
+    assert "System 2 it acted on" in page and "shift 4 px, 8000 steps; sampled in 1 step |" in page
+    assert "shift 0 px, 8000 steps; sampled in 10 steps |" in page
+    other = {**new, "budget": {**new["budget"], "steps": 2000}}
+    assert list(merge_rows(old, other, tmp_path)["methods"]) == ["forge"]

@@ -48,7 +48,7 @@ from lerobot_forge.spec import SETTINGS
 
 from .report import print_table, write_report
 from .results import hypotheses
-from .runner import check_dataset, run_table
+from .runner import check_dataset, merge_rows, run_table
 from .spec import LABELS, TABLES, BenchmarkError, methods
 
 
@@ -76,9 +76,12 @@ def parse_args(argv=None):
     p.add_argument("--keypoint-history", default="absolute", choices=["absolute", "relative"],
                    help="System 2's --policy.keypoint_history (stage 2 takes it from stage 1): absolute points, or "
                         "offsets from x_t in motion units (docs/policy.md)")
-    p.add_argument("--keypoint-shift", type=int, default=0,
+    p.add_argument("--keypoint-shift", type=int, default=4,
                    help="System 2's training augmentation --policy.keypoint_shift_augment: the image and its "
-                        "keypoints moved by one random offset of up to N pixels (0: off; docs/policy.md)")
+                        "keypoints moved by one random offset of up to N pixels (default 4, 0: off; docs/policy.md)")
+    p.add_argument("--keypoint-steps", type=int, default=None,
+                   help="System 2's sampling steps --policy.keypoint_inference_steps in the runs that act on its plans "
+                        "and in the planner table (default: the policy's, 1; docs/policy.md, 'How System 2 samples')")
     p.add_argument("--batch-size", type=int, default=64)
     p.add_argument("--save-freq", type=int, default=250, help="checkpoint every N steps (a kill loses < N steps)")
     p.add_argument("--log-freq", type=int, default=50)
@@ -129,6 +132,12 @@ def parse_args(argv=None):
         p.error("--seeds is a comma list of integers, --curve a comma list of fractions in (0, 1)")
     if not args.seeds or len(set(args.seeds)) < len(args.seeds):
         p.error(f"--seeds {args.seeds}: give distinct integers")
+    if args.keypoint_steps is not None and args.keypoint_steps < 1:
+        p.error(f"--keypoint-steps {args.keypoint_steps}: integration steps >= 1 (or leave it out: the policy's default)")
+    if args.keypoint_steps is None:  # spelled out in every run, so that a change of the policy's default never changes one
+        from lerobot_forge.configuration_forge import ForgeConfig
+
+        args.keypoint_steps = ForgeConfig.__dataclass_fields__["keypoint_inference_steps"].default
     if args.keypoint_shift < 0:
         p.error(f"--keypoint-shift {args.keypoint_shift}: a whole number of pixels >= 0 (0: off)")
     if any(not 0 < f < 1 for f in args.curve):
@@ -184,17 +193,7 @@ def main(argv: list[str] | None = None) -> None:
             args.results_dir.mkdir(parents=True, exist_ok=True)
             path = args.results_dir / f"benchmark_{table}.json"
             if path.exists() and set(names) != set(TABLES[table]):  # a subset of rows: keep the others
-                old = json.loads(path.read_text())
-                ob = old.get("budget", {})
-                same = (ob.get("steps"), ob.get("stage1_steps"), old.get("preset"), old.get("config_version"),
-                        ob.get("keypoint_history", "absolute"), ob.get("keypoint_shift", 0)) == \
-                    (args.steps, args.stage1_steps, args.preset, t["config_version"], args.keypoint_history,
-                     args.keypoint_shift)
-                if same:
-                    t["methods"] = {**{k: v for k, v in old["methods"].items() if k not in t["methods"]},
-                                    **t["methods"]}
-                    t["training"] = {**old.get("training", {}), **t["training"]}
-                    t["evaluation"] = {**old.get("evaluation", {}), **t.get("evaluation", {})}
+                t = merge_rows(json.loads(path.read_text()), t, args.out)
             t["methods"] = {n: t["methods"][n] for n in TABLES[table] if n in t["methods"]}  # the table's order
             t["missing"] = [n for n in TABLES[table] if n not in t["methods"]]
             t["hypotheses"] = hypotheses(table, t["methods"])

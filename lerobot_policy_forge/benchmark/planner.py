@@ -48,11 +48,13 @@ def run_planner(args) -> dict:
     extra = {}
     if cfg["n_obs_steps"] > 1:  # the history's displacements: n_obs_steps - 1 of them
         extra["linear_history"] = linear_history_plans(args.dataset, frames, cfg["n_obs_steps"] - 1, idx)
+    # the sampling steps enter the cache's name only when set, so the caches written before the option still match
+    steps = "" if args.keypoint_steps is None else f"|steps{args.keypoint_steps}"
     sig = hashlib.sha1(f"{held_out}|{info['total_frames']}|{args.planner_stride}|{args.planner_samples}|"
-                       f"{sorted(extra)}".encode()).hexdigest()[:10]
+                       f"{sorted(extra)}{steps}".encode()).hexdigest()[:10]
     cache = args.out / "planner" / f"stage1_{sig}.json"
     cache.parent.mkdir(parents=True, exist_ok=True)
-    curve = planner_curve(run_dir, frames, cache, args.planner_samples, extra)
+    curve = planner_curve(run_dir, frames, cache, args.planner_samples, extra, args.keypoint_steps)
     curve = [c for c in curve if c["step"] <= args.stage1_steps]
     gap = training_gap(args, run_dir, frames["frames"], cfg["n_obs_steps"], idx, curve)
     out = {"table": "planner", "preset": args.preset, "budget": budget(args), "run": "stage1",
@@ -83,10 +85,11 @@ def training_gap(args, run_dir: Path, n_held_out: int, n_obs_steps: int, idx: li
     print(f"planner: the checkpoints on one training frame in {stride}", flush=True)
     frames = load_frames(args.dataset, args.repo_id, stride, n_obs_steps)
     extra = {"linear_history": linear_history_plans(args.dataset, frames, n_obs_steps - 1, idx)} if n_obs_steps > 1 else {}
+    steps = "" if args.keypoint_steps is None else f"|steps{args.keypoint_steps}"
     sig = hashlib.sha1(f"train|{args.dataset}|{info['total_frames']}|{stride}|{args.planner_samples}|"
-                       f"{sorted(extra)}".encode()).hexdigest()[:10]
+                       f"{sorted(extra)}{steps}".encode()).hexdigest()[:10]
     train = {c["step"]: c for c in planner_curve(run_dir, frames, args.out / "planner" / f"stage1_{sig}.json",
-                                                 args.planner_samples, extra)}
+                                                 args.planner_samples, extra, args.keypoint_steps)}
     rows = []
     for c in curve:
         t = train[c["step"]]

@@ -138,12 +138,15 @@ def summarise(per_frame: dict[str, dict[str, np.ndarray]], tools: list[str]) -> 
 
 
 def evaluate_checkpoint(model_dir: Path, frames: dict, samples: int = 8, seed: int = 0,
-                        extra_plans: dict[str, np.ndarray] | None = None) -> dict:
-    """The planner metric of one stage-1 checkpoint (pretrained_model folder) on loaded frames."""
+                        extra_plans: dict[str, np.ndarray] | None = None, steps: int | None = None) -> dict:
+    """The planner metric of one stage-1 checkpoint (pretrained_model folder) on loaded frames, its plans
+    integrated in `steps` steps (None: the checkpoint's own, --policy.keypoint_inference_steps)."""
     from lerobot_forge.modeling_forge import ForgePolicy
 
     policy = ForgePolicy.from_pretrained(model_dir)
     policy.eval()
+    if steps is not None:
+        policy.config.keypoint_inference_steps = steps
     idx = policy.config.track_indices
     hist = frames["hist"]
     if hist.shape[1] != policy.config.n_obs_steps:
@@ -154,7 +157,7 @@ def evaluate_checkpoint(model_dir: Path, frames: dict, samples: int = 8, seed: i
     per_frame = {"one_sample": errors(plans[:, 0], future, pad), "mean_of_n": errors(plans.mean(1), future, pad)}
     per_frame.update({k: errors(v, future, pad) for k, v in {**baselines(frames, idx), **(extra_plans or {})}.items()})
     return {"keypoint_coords": policy.config.keypoint_coords, "keypoint_motion_scale": policy.config.keypoint_motion_scale,
-            **summarise(per_frame, frames["tool"])}
+            "system2_steps": policy.keypoint_flow.inference_steps, **summarise(per_frame, frames["tool"])}
 
 
 def checkpoints(run_dir: Path) -> list[tuple[int, Path]]:
@@ -176,7 +179,7 @@ def verdict(last: dict, ratio: float = 0.7) -> dict:
 
 
 def planner_curve(run_dir: Path, frames: dict, cache: Path | None = None, samples: int = 8,
-                  extra_plans: dict[str, np.ndarray] | None = None) -> list[dict]:
+                  extra_plans: dict[str, np.ndarray] | None = None, steps: int | None = None) -> list[dict]:
     """The planner metric at every saved checkpoint of a stage-1 run, resumable through `cache` (a JSON
     of the steps already measured on the same frames)."""
     from tqdm import tqdm
@@ -186,7 +189,7 @@ def planner_curve(run_dir: Path, frames: dict, cache: Path | None = None, sample
         done = {int(k): v for k, v in json.loads(cache.read_text()).items()}
     todo = [(s, m) for s, m in checkpoints(run_dir) if s not in done]
     for step, model in tqdm(todo, desc=f"planner metric ({run_dir.name})", unit="ckpt", disable=not todo):
-        done[step] = evaluate_checkpoint(model, frames, samples, extra_plans=extra_plans)
+        done[step] = evaluate_checkpoint(model, frames, samples, extra_plans=extra_plans, steps=steps)
         if cache is not None:
             tmp = cache.with_name(cache.name + ".tmp")
             tmp.write_text(json.dumps(done))

@@ -14,7 +14,7 @@ import numpy as np
 from lerobot_forge.spec import SETTINGS
 
 from .spec import LABELS, TABLES
-from .stats import fmt
+from .stats import fmt, one_sided_p
 
 TITLES = {"main": "Table 1: unseen-tool success, 4-to-3 (hammer, tobject, pickaxe, mustard -> scoop, shoe, book)",
           "representation": "Table 2: the condition of the execution policy (FM + ...), unseen tools",
@@ -59,10 +59,11 @@ under `--out/runs/`; a finished run is skipped, a killed one continues with `--r
 last checkpoint (`--save-freq`), a killed evaluation is redone for that tool only, and rerunning a
 finished benchmark only rewrites the tables. Other options: `--table
 main|representation|diversity|tracking|planner|all`, `--methods` (a subset of rows, merged into the
-table's JSON when the budget matches), `--preset cpu|paper`, `--stage1-steps` (System 2's, twice
+table's JSON when the action policies' budget matches; a row that acted on System 2's plans names the
+System 2 it had), `--preset cpu|paper`, `--stage1-steps` (System 2's, twice
 `--steps` by default as the paper's 240k vs 120k), `--planner-dataset` (held-out episodes for the
-planner table), `--keypoint-history` and `--keypoint-shift` (System 2's history input and training
-augmentation, docs/policy.md), `--batch-size`, `--eval-seed` (1000; the builder's seeds are >= 100000, so
+planner table), `--keypoint-history`, `--keypoint-shift` and `--keypoint-steps` (System 2's history
+input, training augmentation, default 4 px, and sampling steps, default the policy's 1; docs/policy.md), `--batch-size`, `--eval-seed` (1000; the builder's seeds are >= 100000, so
 evaluation never replays a training episode), `--eval-jobs` (lerobot-eval processes at once, 2),
 `--device`.
 
@@ -74,7 +75,7 @@ all train for the same `--steps` at the same `--batch-size` on the same episodes
 
 | key | what it is |
 |---|---|
-| `forge` | FORGE: System 2 (`--policy.stage=keypoints`, displacement coordinates, history 8) on all 7 tools' action-free keypoints (run `stage1`, `--stage1-steps`), frozen; System 1 on the 4 seen tools conditioned on System 2's plan X^_{t+1:t+8} (a fresh sample at every visit, perturbed 1-5 px with p = 0.5), the policy's default condition |
+| `forge` | FORGE: System 2 (`--policy.stage=keypoints`, displacement coordinates, history 8) on all 7 tools' action-free keypoints (run `stage1`, `--stage1-steps`), frozen; System 1 on the 4 seen tools conditioned on System 2's plan X^_{t+1:t+8} (one Euler step from fresh noise at every visit, perturbed 1-5 px with p = 0.5), the policy's default condition |
 | `forge_full` | the same System 2, System 1 also told the current keypoints x_t (the plan then enters as its motion from x_t: Eq. 5's X_{t:t+H}) and the initial hitting and target points that the baselines are told (`--policy.condition_current_keypoints=true --policy.condition_initial_points=true`) |
 | `fm` | `--policy.variant=fm`: System 1's network end to end, conditioned on the initial hitting and target points |
 | `dp` | LeRobot's own `diffusion`, CPU-sized: no history, ResNet18 from scratch with group norm, U-Net (128, 256, 512), horizon 16 / 8 actions, DDIM 10 steps, the initial points normalised MIN_MAX as the state (an `ENV` entry: LeRobot's diffusion has none and would feed raw pixels; the `cpu` entry of `DP_FLAGS` in `lerobot_policy_forge/benchmark/spec.py`) |
@@ -121,6 +122,10 @@ def table_markdown(t: dict) -> str:
     tools = list(dict.fromkeys(c["tool"] for m in t["methods"].values() for c in m["results"]))
     head = ["method"] + [f"{tool} S{s}" for tool in tools for s in SETTINGS] + [f"{tool}" for tool in tools] + \
         ["overall (95 % CI)", "per training seed", "learning curve", "paper"]
+    s2 = {name: m.get("system2") or budget_system2(t, name) for name, m in t["methods"].items()}
+    with_s2 = any(s2.values())
+    if with_s2:  # which System 2 each row acted on (how trained, how sampled): rows may differ
+        head.insert(-1, "System 2 it acted on")
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for name, m in t["methods"].items():
         by: dict[tuple, dict] = {}  # a cell per (tool, setting), pooled over the training seeds' cells
@@ -139,12 +144,67 @@ def table_markdown(t: dict) -> str:
         curve = m.get("curve", {})
         row.append(" -> ".join(f"{p['rate']:.2f}" for p in curve.get("points", [])) + f" ({curve['verdict']})"
                    if curve.get("points") else "--")
+        if with_s2:
+            row.append(system2_label(s2[name]) if s2[name] else "--")
         row.append(f"{t['paper'][name]['avg']:.2f}" if name in t["paper"] else "--")
         lines.append("| " + " | ".join(row) + " |")
     if t["table"] == "representation":
         lines.append("| FM + human video prompts | " + " | ".join(["--"] * (len(head) - 5)) + " | -- | -- |" +
                      " | not reproducible: no human videos | 0.19 |")
     return "\n".join(lines)
+
+
+def budget_system2(t: dict, name: str) -> dict | None:
+    """The System 2 a row of a table's JSON acted on when the row does not say (written before rows carried
+    `system2`): its table's budget, sampled in 10 steps as the code then did; None for a row without one."""
+    from .spec import methods, runs
+
+    run = methods(Path("."))[name].run if name in methods(Path(".")) else None
+    if run is None or not runs(Path("."), t.get("preset", "cpu"))[run].needs or "stage1_steps" not in t.get("budget", {}):
+        return None
+    b = t["budget"]
+    return {"keypoint_history": b.get("keypoint_history", "absolute"), "keypoint_shift": b.get("keypoint_shift", 0),
+            "stage1_steps": b["stage1_steps"], "steps": t["methods"][name].get("system2_steps", 10)}
+
+
+def variant_markdown(main: dict, variant: dict, source: str) -> str:
+    """A FORGE row retrained on another System 2 at the main table's budget, seed by seed beside the main
+    table's FORGE and FM of the same seeds (one-sided two-proportion z-tests)."""
+    v = variant["methods"].get("forge")
+    if v is None or main["budget"].get("steps") != variant["budget"].get("steps"):
+        return ""
+    b = variant["budget"]
+    label = system2_label(v.get("system2") or budget_system2(variant, "forge"))
+    old_label = system2_label(main["methods"]["forge"].get("system2") or budget_system2(main, "forge")) \
+        if "forge" in main["methods"] else "--"
+    seeds = ",".join(map(str, b["seeds"]))
+    lines = [f"### FORGE on the one-step System 2 ({source})\n",
+             f"`forge-benchmark --table main --methods forge --seeds {seeds} --steps {b['steps']} --keypoint-shift "
+             f"{b.get('keypoint_shift', 0)} --keypoint-steps {b.get('keypoint_steps')}`: the FORGE row retrained at the "
+             f"table's budget on System 2 {label} (the planner table above), against the table's FORGE ({old_label}) "
+             "and FM of the same training seeds, 30 rollouts per unseen tool x setting; p: one-sided two-proportion "
+             "z-test that this row is higher.\n",
+             "| seed | FORGE, this System 2 | FORGE, Table 1 | p | FM, Table 1 | p |", "|---|---|---|---|---|---|"]
+    for seed, r in v.get("seeds", {}).items():
+        cells = [f"{seed}", fmt(r["successes"], r["n"])]
+        for other in ("forge", "fm"):
+            o = main["methods"].get(other, {}).get("seeds", {}).get(seed)
+            cells += [fmt(o["successes"], o["n"]), f"{one_sided_p(r['successes'], r['n'], o['successes'], o['n']):.3f}"] \
+                if o else ["--", "--"]
+        lines.append("| " + " | ".join(cells) + " |")
+    curve = v.get("curve", {})
+    if curve.get("points"):
+        lines.append("\nLearning curve (first seed): " + ", ".join(
+            f"{p['step']}: {p['successes']}/{p['n']}" for p in curve["points"]) + f" ({curve['verdict']}).")
+    return "\n".join(lines) + "\n"
+
+
+def system2_label(s2: dict) -> str:
+    """A row's System 2: how it was trained (history input, shift augmentation, steps) and sampled."""
+    history = "" if s2.get("keypoint_history", "absolute") == "absolute" else f"{s2['keypoint_history']} history, "
+    steps = s2.get("steps", 10)
+    return (f"{history}shift {s2.get('keypoint_shift', 0)} px, {s2.get('stage1_steps')} steps; "
+            f"sampled in {steps} step{'s' if steps != 1 else ''}")
 
 
 def print_table(t: dict) -> None:
@@ -164,13 +224,13 @@ def planner_variants(tables: list[dict]) -> str:
     if len(tables) < 2:
         return ""
     lines = ["System 2 variants, last checkpoint, unseen tools (one sample; ratio to copying x_t):\n",
-             "| keypoint history | shift augmentation (px) | stage-1 steps | ADE px | ratio | hitting point px | ratio | plans (<= 0.7x)? |",
-             "|---|---|---|---|---|---|---|---|"]
+             "| keypoint history | shift augmentation (px) | stage-1 steps | sampling steps | ADE px | ratio | hitting point px | ratio | plans (<= 0.7x)? |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for t in tables:
         last, v = t["curve"][-1], t["verdict"]
         one = last["one_sample"]["unseen"]
         lines.append(f"| {t['budget'].get('keypoint_history', 'absolute')} | {t['budget'].get('keypoint_shift', 0)} | "
-                     f"{last['step']} | {one['ade']:.2f} | "
+                     f"{last['step']} | {last.get('system2_steps', 10)} | {one['ade']:.2f} | "
                      f"{v['ade_ratio']:.2f} | {one['hit']:.2f} | {v['hit_ratio']:.2f} | {'yes' if v['plans'] else 'no'} |")
     return "\n".join(lines) + "\n"
 
@@ -237,8 +297,10 @@ def write_report(results_dir: Path, docs: Path, figure: Path) -> None:
         b = p["budget"]
         parts.append("## System 2: does it plan? (held-out episodes)\n")
         parts.append(PLANNER_INTRO)
+        steps = p["curve"][-1].get("system2_steps", 10) if p.get("curve") else 10
         parts.append(f"`forge-benchmark --table planner`, {p['preset']} preset, stage 1 {b['stage1_steps']} steps x batch "
-                     f"{b['batch_size']}.\n")
+                     f"{b['batch_size']}, shift augmentation {b.get('keypoint_shift', 0)} px, plans sampled in {steps} ODE "
+                     f"step{'s' if steps != 1 else ''} (docs/policy.md, \"How System 2 samples\").\n")
         parts.append(planner_markdown(p) + "\n")
         parts.append("![System 2's plan error against training step](figures/planner.png)\n")
         parts.append(planner_variants([p, *[json.loads(v.read_text()) for v in
@@ -311,6 +373,9 @@ def write_report(results_dir: Path, docs: Path, figure: Path) -> None:
                          f"lerobot-eval's own clock ({t['budget'].get('eval_jobs', 2)} at a time)."
                          + (f" The whole table took {t['wall']['wall_s'] / 60:.0f} min of wall clock on this machine "
                             f"({t['wall']['note']})." if t.get("wall") else "") + "\n")
+        if name == "main":
+            for f in sorted(Path(results_dir).glob("benchmark_main_*.json")):
+                parts.append(variant_markdown(t, json.loads(f.read_text()), f"benchmarks/results/{f.name}"))
         session = Path(results_dir) / "one_session.json"
         if name == "main" and session.exists():
             parts.append(one_session_markdown(json.loads(session.read_text())))

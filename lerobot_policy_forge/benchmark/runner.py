@@ -109,11 +109,49 @@ def run_steps(name: str, args) -> int:
     return args.stage1_steps if name.startswith("stage1") else args.steps
 
 
+def system2_steps(config_json: Path) -> int | None:
+    """How a saved policy samples System 2's plans (integration steps), None if it has no System 2."""
+    cfg = json.loads(config_json.read_text())
+    if cfg.get("type") != "forge" or cfg.get("variant", "forge") not in ("forge", "atm"):
+        return None
+    return cfg.get("keypoint_inference_steps") or cfg.get("num_inference_steps", 10)
+
+
+def merge_rows(old: dict, new: dict, out: Path) -> dict:
+    """`new`'s rows over `old`'s (a table's JSON) when both were trained at the same action-policy budget,
+    preset and config version; else `new` alone. System 2's settings (--keypoint-history, -shift, -steps)
+    need not match: each row that acted on System 2's plans carries its own in `system2`, and an old row
+    without it is given its table's (a table's JSON before the field: sampled in 10 steps)."""
+    ob, nb = old.get("budget", {}), new["budget"]
+    if (ob.get("steps"), ob.get("stage1_steps"), old.get("preset"), old.get("config_version")) != \
+            (nb.get("steps"), nb.get("stage1_steps"), new.get("preset"), new.get("config_version")):
+        return new
+    all_methods, all_runs = methods(out), runs(out, new.get("preset", "cpu"))
+    kept = {}
+    for k, v in old["methods"].items():
+        if k in new["methods"]:
+            continue
+        run = all_methods[k].run if k in all_methods else None
+        if "system2" not in v and run in all_runs and all_runs[run].needs:
+            v = {**v, "system2": {"keypoint_history": ob.get("keypoint_history", "absolute"),
+                                  "keypoint_shift": ob.get("keypoint_shift", 0), "stage1_steps": ob.get("stage1_steps"),
+                                  "steps": v.get("system2_steps", 10)}}
+        kept[k] = v
+    return {**new, "methods": {**kept, **new["methods"]}, "training": {**old.get("training", {}), **new["training"]},
+            "evaluation": {**old.get("evaluation", {}), **new.get("evaluation", {})}}
+
+
 def check_keypoint_history(run: Run, run_dir: Path, args) -> None:
     """A System 2 run already in OUT (finished or resumed) is reused: refuse it when it was trained with
     another --keypoint-history or --keypoint-shift than asked for, rather than report its plans under the
     wrong label."""
     saved = run_dir / "checkpoints" / "last" / "pretrained_model" / "config.json"
+    asked_steps = next((int(f.split("=", 1)[1]) for f in run.flags if f.startswith("--policy.keypoint_inference_steps=")), None)
+    if asked_steps is not None and saved.exists():  # a run acting on System 2's plans, sampled another way
+        had = system2_steps(saved)
+        if had is not None and had != asked_steps:
+            raise BenchmarkError(f"run {run.name} in {run_dir} samples System 2's plans in {had} steps, this "
+                                 f"benchmark asks for --keypoint-steps {asked_steps}: use another --out (or delete {run_dir})")
     if run.name.startswith("stage1") and saved.exists():
         cfg = json.loads(saved.read_text())
         # absent: saved before the field, trained as its default
@@ -220,7 +258,7 @@ def budget(args) -> dict:
     return {"steps": args.steps, "stage1_steps": args.stage1_steps, "batch_size": args.batch_size,
             "seeds": args.seeds, "curve_steps": curve_steps(args.steps, args), "curve_episodes": args.curve_episodes,
             "trainer": args.trainer, "eval_jobs": args.eval_jobs, "keypoint_history": args.keypoint_history,
-            "keypoint_shift": args.keypoint_shift,
+            "keypoint_shift": args.keypoint_shift, "keypoint_steps": args.keypoint_steps,
             "note": "every action policy trains --steps at --batch-size; FORGE's and ATM-style's System 2 "
                     "(stage 1) --stage1-steps on the action-free data besides"}
 
@@ -254,7 +292,8 @@ def run_table(table: str, names: list[str], args) -> dict:
     their evaluations, --eval-jobs at a time), so that a session cut short leaves whole seeds; returns the table."""
     from concurrent.futures import ThreadPoolExecutor
 
-    all_runs, all_methods = runs(args.out, args.preset, args.keypoint_history, args.keypoint_shift), methods(args.out)
+    all_runs, all_methods = runs(args.out, args.preset, args.keypoint_history, args.keypoint_shift,
+                                      args.keypoint_steps), methods(args.out)
     print(f"{table}: {args.steps} steps x batch {args.batch_size} per action policy (System 2 runs "
           f"{args.stage1_steps}), seeds {','.join(map(str, args.seeds))}, trainer {args.trainer}", flush=True)
     cells_of: dict[str, dict[int, list]] = {n: {} for n in names}
@@ -295,6 +334,10 @@ def run_table(table: str, names: list[str], args) -> dict:
         evaluated[n] = summarise(pooled)
         evaluated[n]["seeds"] = {str(seed): summarise(cells_of[n][seed])["overall"] for seed in args.seeds}
         run = all_runs[all_methods[n].run].name
+        saved = args.out / "runs" / run / "checkpoints" / "last" / "pretrained_model" / "config.json"
+        if saved.exists() and system2_steps(saved) is not None:  # the System 2 whose plans this row acted on
+            evaluated[n]["system2"] = {"keypoint_history": args.keypoint_history, "keypoint_shift": args.keypoint_shift,
+                                       "stage1_steps": args.stage1_steps, "steps": system2_steps(saved)}
         from .curves import learning_curve
 
         evaluated[n]["curve"] = learning_curve(curves[n], args.out / "logs" / f"{run}.log")

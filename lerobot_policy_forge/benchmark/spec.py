@@ -118,10 +118,12 @@ def methods(out: Path) -> dict[str, Method]:
     }
 
 
-def runs(out: Path, preset: str, keypoint_history: str = "absolute", keypoint_shift: int = 0) -> dict[str, Run]:
-    """Every training run; `keypoint_history` and `keypoint_shift` are System 2's (forge-benchmark
-    --keypoint-history, --keypoint-shift): stage 2 takes the first from its stage 1, the second is
-    stage-1 training alone."""
+def runs(out: Path, preset: str, keypoint_history: str = "absolute", keypoint_shift: int = 0,
+         keypoint_steps: int | None = None) -> dict[str, Run]:
+    """Every training run; `keypoint_history`, `keypoint_shift` and `keypoint_steps` are System 2's
+    (forge-benchmark --keypoint-history, --keypoint-shift, --keypoint-steps): stage 2 takes the first from
+    its stage 1, the second is stage-1 training alone, the third how the runs acting on System 2's plans
+    sample them (None: the policy's default)."""
     from lerobot_forge.presets import train_flags
 
     def forge(stage: str) -> list[str]:
@@ -133,22 +135,24 @@ def runs(out: Path, preset: str, keypoint_history: str = "absolute", keypoint_sh
         return f"--policy.keypoint_model_path={out / 'runs' / name / 'checkpoints' / 'last' / 'pretrained_model'}"
 
     s2 = forge("actions")
+    # the runs that act on System 2's plans (stage 2 of forge and atm) sample them with `keypoint_steps`
+    plans = [] if keypoint_steps is None else [f"--policy.keypoint_inference_steps={keypoint_steps}"]
     s1 = [*forge("keypoints"), f"--policy.keypoint_history={keypoint_history}",
           f"--policy.keypoint_shift_augment={keypoint_shift}"]
     return {
         "stage1": Run("stage1", "full", s1),
         "stage1_atm": Run("stage1_atm", "full", [*s1, "--policy.variant=atm"]),
-        "forge": Run("forge", "seen", [*s2, stage1("stage1"), *PLAN_ONLY], ["stage1"]),
-        "forge_full": Run("forge_full", "seen", [*s2, stage1("stage1"), *FULL_CONDITION], ["stage1"]),
+        "forge": Run("forge", "seen", [*s2, *plans, stage1("stage1"), *PLAN_ONLY], ["stage1"]),
+        "forge_full": Run("forge_full", "seen", [*s2, *plans, stage1("stage1"), *FULL_CONDITION], ["stage1"]),
         "fm": Run("fm", "seen", [*s2, "--policy.variant=fm"]),
         "dp": Run("dp", "seen", DP_FLAGS[preset]),
-        "atm": Run("atm", "seen", [*s2, "--policy.variant=atm", stage1("stage1_atm")], ["stage1_atm"]),
+        "atm": Run("atm", "seen", [*s2, *plans, "--policy.variant=atm", stage1("stage1_atm")], ["stage1_atm"]),
         "fm_affordance": Run("fm_affordance", "seen", [*s2, "--policy.variant=fm_affordance",
                                                        f"--policy.affordance_dir={out / 'affordance'}"]),
         # FM's inputs (the initial points) and x_t, plus the oracle trajectory
         "fm_keypoints": Run("fm_keypoints", "seen", [*s2, "--policy.variant=gt_keypoints", *FULL_CONDITION]),
-        "forge_1to6": Run("forge_1to6", "hammer", [*s2, stage1("stage1")], ["stage1"]),
-        "forge_6to1": Run("forge_6to1", "all_but_book", [*s2, stage1("stage1")], ["stage1"]),
+        "forge_1to6": Run("forge_1to6", "hammer", [*s2, *plans, stage1("stage1")], ["stage1"]),
+        "forge_6to1": Run("forge_6to1", "all_but_book", [*s2, *plans, stage1("stage1")], ["stage1"]),
     }
 
 

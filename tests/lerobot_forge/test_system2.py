@@ -7,9 +7,10 @@ import numpy as np
 import pytest
 import torch
 
+from lerobot_forge.configuration_forge import ForgeConfig
 from lerobot_forge.modeling_forge import ForgePolicy, motion_scale_from_dataset
 
-from test_forge import REPO, batch, make  # noqa: E402  (pytest puts this folder on sys.path)
+from test_forge import REPO, batch, make, randomise  # noqa: E402  (pytest puts this folder on sys.path)
 
 FIXTURE = Path(__file__).parent / "fixtures" / "forge_v1_stage2"
 
@@ -268,8 +269,44 @@ def test_a_checkpoint_saved_before_the_relative_history_reads_absolute_points():
     expected = torch.load(fixture / "expected_outputs.pt")
     policy = ForgePolicy.from_pretrained(fixture)
     assert policy.config.keypoint_history == "absolute"
+    assert "keypoint_inference_steps" not in json.loads((fixture / "config.json").read_text())
+    assert policy.keypoint_flow.inference_steps == policy.config.num_inference_steps == 10
     torch.manual_seed(7)
     assert torch.equal(policy.predict_keypoints(expected["obs"]), expected["plan_seed7"])
     policy.config.keypoint_history = "relative"  # the same weights reading the other input: another plan
     torch.manual_seed(7)
     assert not torch.allclose(policy.predict_keypoints(expected["obs"]), expected["plan_seed7"])
+
+
+def test_system2_integrates_its_own_step_count_and_one_step_is_x0_plus_the_velocity(tmp_path):
+    """--policy.keypoint_inference_steps sets System 2's ODE steps alone (System 1 keeps num_inference_steps);
+    one Euler step is x_0 + v(x_0, 0 | condition), the network's estimate of the conditional mean plan."""
+    make("keypoints").save_pretrained(tmp_path / "s2")
+    policy = randomise(make("actions", keypoint_model_path=str(tmp_path / "s2"), num_inference_steps=10,
+                            keypoint_inference_steps=1))
+    policy.eval()
+    flow, calls, actions = policy.keypoint_flow, [], []
+    velocity = flow.velocity
+    velocity.register_forward_hook(lambda m, inputs, out: calls.append(float(inputs[1][0])))
+    policy.action_flow.velocity.register_forward_hook(lambda m, inputs, out: actions.append(1))
+    b = batch(b=3, n_obs=2)
+    image, hist = b["observation.images.agentview"][:, -1], policy._norm_kp(b["observation.keypoints"])
+    cond = flow.condition(image, hist)
+    torch.manual_seed(3)
+    plan = flow.sample_from(cond, hist[:, -1])
+    assert calls == [0.0]
+    torch.manual_seed(3)
+    x0 = torch.randn(3, *flow.sample_shape)
+    expected = flow.from_flow(x0 + velocity(x0, torch.zeros(3), cond), hist[:, -1])
+    assert torch.allclose(plan, expected, atol=1e-6) and not torch.allclose(plan, flow.from_flow(x0, hist[:, -1]))
+    calls.clear()
+    policy.config.keypoint_inference_steps = None  # unset: System 1's count, what older checkpoints used
+    flow.sample_from(cond, hist[:, -1])
+    assert len(calls) == 10
+    policy.config.keypoint_inference_steps = 1
+    calls.clear()
+    policy.predict_action_chunk(b)
+    assert len(calls) == 1 and len(actions) == 10
+    assert ForgeConfig().keypoint_inference_steps == 1  # the default for new runs (docs/policy.md)
+    with pytest.raises(ValueError, match="keypoint_inference_steps must be >= 1"):
+        make("keypoints", keypoint_inference_steps=0)
