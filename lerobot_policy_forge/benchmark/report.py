@@ -159,7 +159,8 @@ def budget_system2(t: dict, name: str) -> dict | None:
     `system2`): its table's budget, sampled in 10 steps as the code then did; None for a row without one."""
     from .spec import methods, runs
 
-    run = methods(Path("."))[name].run if name in methods(Path(".")) else None
+    method = methods(Path(".")).get(name)
+    run = method.run if method else None
     if run is None or not runs(Path("."), t.get("preset", "cpu"))[run].needs or "stage1_steps" not in t.get("budget", {}):
         return None
     b = t["budget"]
