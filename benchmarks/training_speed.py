@@ -10,7 +10,9 @@ worker (the benchmark's trainer until this change); `after`, `forge-train` (the 
 held in memory, no worker). From lerobot-train's own log lines after the first --log-freq window
 (warm-up): the mean update and data-wait seconds per step and the samples/s they give (batch / (update
 + data)), and samples/s from the log's wall clock. forge's stage 2 reads the `after` stage-1 checkpoint.
---paper adds the paper preset's per-step time (ResNet18, width 512) on this machine, for the estimates
+--modes picks one of the two; --from-step N times only the steps after N in every cpu run (stage 2
+computes each frame's System 2 condition at its first visit, so its first epoch is slower than the
+rest: past it, the steady state a 4000-step run spends its time in). --paper adds the paper preset's per-step time (ResNet18, width 512) on this machine, for the estimates
 in docs/benchmark.md. Prints a table and writes JSON; the JSON names the datasets by folder name, repo id,
 episode count and content hash (forge_datasets.dataset_format.dataset_identity), never by a local path.
 """
@@ -42,12 +44,18 @@ def portable(argv: list[str]) -> list[str]:
 LINE = re.compile(r"INFO (\d{4}-\d\d-\d\d \d\d:\d\d:\d\d) .*?step:(\S+) .*?updt_s:([0-9.]+) data_s:([0-9.]+)")
 
 
-def parse(log: Path, batch: int, log_freq: int) -> dict:
+def step_number(text: str) -> float:
+    """lerobot-train's step field: 130, 1K, 1.5K."""
+    return float(text[:-1]) * 1000 if text.endswith("K") else float(text)
+
+
+def parse(log: Path, batch: int, log_freq: int, from_step: int = 0) -> dict:
     rows = [(datetime.strptime(m.group(1), "%Y-%m-%d %H:%M:%S"), float(m.group(3)), float(m.group(4)))
-            for m in LINE.finditer(log.read_text(errors="replace"))]
+            for m in LINE.finditer(log.read_text(errors="replace")) if step_number(m.group(2)) > from_step]
     if len(rows) < 3:
-        raise SystemExit(f"error: {log} has {len(rows)} log lines; raise --steps (>= 3 x --log-freq)")
-    rows = rows[1:]  # the first window holds the start-up (first batch, allocations)
+        raise SystemExit(f"error: {log} has {len(rows)} log lines after step {from_step}; raise --steps "
+                         f"(>= --from-step + 3 x --log-freq)")
+    rows = rows[1:]  # the first window holds the start-up (first batch, allocations) or the step --from-step ends in
     updt = sum(r[1] for r in rows) / len(rows)
     data = sum(r[2] for r in rows) / len(rows)
     wall = (rows[-1][0] - rows[0][0]).total_seconds()
@@ -65,11 +73,19 @@ def main(argv=None) -> None:
     p.add_argument("--log-freq", type=int, default=10)
     p.add_argument("--batch-size", type=int, default=64)
     p.add_argument("--methods", default="stage1,forge,fm,dp")
+    p.add_argument("--from-step", type=int, default=0,
+                   help="time only the steps after this one, in every run (e.g. past the first epoch, where forge's "
+                        "stage 2 computes each frame's System 2 condition once: its steady state)")
+    p.add_argument("--modes", default="before,after", help="before (lerobot-train), after (forge-train), or both")
     p.add_argument("--paper", action="store_true", help="also the paper preset (after only)")
     p.add_argument("--paper-steps", type=int, default=40, help="the paper preset's steps (per run)")
     p.add_argument("--out", type=Path, default=Path("/tmp/forge_training_speed"))
     p.add_argument("--json", type=Path, default=Path(__file__).parent / "results" / "training_speed.json")
     args = p.parse_args(argv)
+    if not args.modes or not set(args.modes.split(",")) <= {"before", "after"}:
+        p.error(f"--modes {args.modes!r}: a comma list of before, after")
+    if args.from_step < 0:
+        p.error(f"--from-step {args.from_step}: a step number >= 0")
     from forge_datasets.dataset_format import dataset_identity, read_splits, split_root
     from lerobot_policy_forge.benchmark.spec import runs
 
@@ -80,7 +96,7 @@ def main(argv=None) -> None:
     repo = split.get("repo_id", "local/x_seen").removesuffix("_seen")
     modes = {"before": ("lerobot-train", 1), "after": ("forge-train", 0)}
     results: dict = {}
-    todo = [(m, mode, "cpu") for m in args.methods.split(",") for mode in ("before", "after")]
+    todo = [(m, mode, "cpu") for m in args.methods.split(",") for mode in args.modes.split(",")]
     if args.paper:
         todo += [(m, "after", "paper") for m in ("stage1", "forge", "fm")]
     for method, mode, preset in sorted(todo, key=lambda x: (x[0] != "stage1", x[2] != "cpu")):
@@ -111,7 +127,8 @@ def main(argv=None) -> None:
         if rc != 0:
             raise SystemExit(f"error: {trainer} for {method} failed (exit {rc}); see {log}")
         results.setdefault(preset, {}).setdefault(method, {})[mode] = {
-            "trainer": trainer, "num_workers": workers, "steps": steps, **parse(log, args.batch_size, args.log_freq)}
+            "trainer": trainer, "num_workers": workers, "steps": steps,
+            **parse(log, args.batch_size, args.log_freq, args.from_step if preset == "cpu" and method != "dp" else 0)}
     print(f"\n{'preset':6} {'run':7} {'mode':7} {'updt_s':>7} {'data_s':>7} {'samples/s':>9} {'wall smp/s':>10} {'speed-up':>8}")
     for preset, by in results.items():
         for method, r in by.items():
@@ -129,7 +146,7 @@ def main(argv=None) -> None:
         "command": "python benchmarks/training_speed.py " + " ".join(portable(argv if argv is not None else sys.argv[1:])),
         "dataset": dataset_identity(args.dataset, repo), "dataset_seen": dataset_identity(seen, f"{repo}_seen"),
         "machine": f"{platform.machine()} {os.cpu_count()} cores", "image_size": side, "batch_size": args.batch_size,
-        "dataset_frames": info["total_frames"], "results": results}, indent=1))
+        "dataset_frames": info["total_frames"], "from_step": args.from_step, "results": results}, indent=1))
     print(f"wrote {args.json}")
 
 

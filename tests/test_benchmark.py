@@ -409,7 +409,7 @@ def test_keypoint_steps_reach_every_run_that_acts_on_system_2s_plans_and_a_reuse
 def test_rows_of_another_system_2_merge_with_their_own_label(tmp_path):
     """A FORGE row rerun with another System 2 (--keypoint-shift/--keypoint-steps) joins the table's other
     rows of the same action-policy budget, each row that acted on plans saying which System 2; another
-    action-policy budget replaces the table."""
+    action-policy budget, or another build, replaces the table."""
     from lerobot_policy_forge.benchmark.report import table_markdown
     from lerobot_policy_forge.benchmark.runner import merge_rows
 
@@ -433,3 +433,7 @@ def test_rows_of_another_system_2_merge_with_their_own_label(tmp_path):
     assert "shift 0 px, 8000 steps; sampled in 10 steps |" in page
     other = {**new, "budget": {**new["budget"], "steps": 2000}}
     assert list(merge_rows(old, other, tmp_path)["methods"]) == ["forge"]
+    # rows trained on another build (another content hash) are not set beside the new one
+    built = {**old, "dataset": {"sha256": "aaaa"}}
+    assert list(merge_rows(built, {**new, "dataset": {"sha256": "aaaa"}}, tmp_path)["methods"]) == ["fm", "atm", "forge"]
+    assert list(merge_rows(built, {**new, "dataset": {"sha256": "bbbb"}}, tmp_path)["methods"]) == ["forge"]

@@ -57,9 +57,13 @@ def run_planner(args) -> dict:
     curve = planner_curve(run_dir, frames, cache, args.planner_samples, extra, args.keypoint_steps)
     curve = [c for c in curve if c["step"] <= args.stage1_steps]
     gap = training_gap(args, run_dir, frames["frames"], cfg["n_obs_steps"], idx, curve)
+    from forge_datasets.dataset_format import dataset_identity
+
+    # both builds by content hash: the same command builds other demonstrations on another CPU (docs/dataset.md)
     out = {"table": "planner", "preset": args.preset, "budget": budget(args), "run": "stage1",
-           "dataset": {"repo_id": args.repo_id, "episodes": json.loads((args.dataset / "meta" / "info.json").read_text())["total_episodes"]},
+           "dataset": dataset_identity(args.dataset, args.repo_id),
            "planner_dataset": {"repo_id": f"local/{held_out.name}", "episodes": frames["episodes"],
+                               "sha256": dataset_identity(held_out, f"local/{held_out.name}")["sha256"],
                                "frames_measured": frames["frames"], "stride": args.planner_stride,
                                "samples": args.planner_samples,
                                "seed_offset": json.loads((held_out / "meta" / "forge_build.json").read_text()).get("seed_offset", 0)

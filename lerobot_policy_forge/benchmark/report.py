@@ -318,7 +318,8 @@ def write_report(results_dir: Path, docs: Path, figure: Path) -> None:
         if t.get("dataset"):
             d = t["dataset"]
             parts.append(f"Dataset: `{d['repo_id']}`, {d['episodes']} MPPI demonstrations ({d['episodes_per_tool_setting']} "
-                         f"per tool x setting, {d['frames']} frames), stage 2 and the baselines on the "
+                         f"per tool x setting, {d['frames']} frames" + (f", content hash `{d['sha256'][:8]}`" if d.get("sha256") else "")
+                         + "), stage 2 and the baselines on the "
                          f"{d['seen_episodes']} of the seen tools.\n")
         s1 = t["budget"].get("stage1_steps")
         parts.append(f"`forge-benchmark --table {name}`, {t['preset']} preset, {t['budget']['steps']} steps x batch "

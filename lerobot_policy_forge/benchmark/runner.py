@@ -118,13 +118,25 @@ def system2_steps(config_json: Path) -> int | None:
 
 
 def merge_rows(old: dict, new: dict, out: Path) -> dict:
-    """`new`'s rows over `old`'s (a table's JSON) when both were trained at the same action-policy budget,
-    preset and config version; else `new` alone. System 2's settings (--keypoint-history, -shift, -steps)
-    need not match: each row that acted on System 2's plans carries its own in `system2`, and an old row
-    without it is given its table's (a table's JSON before the field: sampled in 10 steps)."""
+    """`new`'s rows over `old`'s (a table's JSON) when both were trained on the same build (content hash) at
+    the same action-policy budget, preset and config version; else `new` alone, saying which rows it drops.
+    System 2's settings (--keypoint-history, -shift, -steps) need not match: each row that acted on System
+    2's plans carries its own in `system2`, and an old row without it is given its table's (a table's JSON
+    before the field: sampled in 10 steps)."""
     ob, nb = old.get("budget", {}), new["budget"]
+    why = None
     if (ob.get("steps"), ob.get("stage1_steps"), old.get("preset"), old.get("config_version")) != \
             (nb.get("steps"), nb.get("stage1_steps"), new.get("preset"), new.get("config_version")):
+        why = "another budget"
+    elif old.get("dataset", {}).get("sha256") != new.get("dataset", {}).get("sha256"):
+        # the builder's MPPI demonstrations differ in the last bits from one CPU to another (docs/dataset.md):
+        # rows trained on another build are not the same data, so they are not set side by side
+        why = f"another build (content hash {str(old.get('dataset', {}).get('sha256'))[:8]}, this one " \
+              f"{str(new.get('dataset', {}).get('sha256'))[:8]})"
+    if why:
+        dropped = sorted(set(old.get("methods", {})) - set(new["methods"]))
+        if dropped:
+            print(f"note: the table's rows {', '.join(dropped)} were trained on {why}: not kept", flush=True)
         return new
     all_methods, all_runs = methods(out), runs(out, new.get("preset", "cpu"))
     kept = {}
