@@ -12,8 +12,10 @@ held in memory, no worker). From lerobot-train's own log lines after the first -
 + data)), and samples/s from the log's wall clock. forge's stage 2 reads the `after` stage-1 checkpoint.
 --modes picks one of the two; --from-step N times only the steps after N in every cpu run (stage 2
 computes each frame's System 2 condition at its first visit, so its first epoch is slower than the
-rest: past it, the steady state a 4000-step run spends its time in). --paper adds the paper preset's per-step time (ResNet18, width 512) on this machine, for the estimates
-in docs/benchmark.md. Prints a table and writes JSON; the JSON names the datasets by folder name, repo id,
+rest: past it, the steady state a 4000-step run spends its time in); --repeat K runs every method K
+times in turn and reports the medians, and the JSON has forge's stage-2 update over fm's, repeat by
+repeat (a shared machine's speed drifts from one run to the next). --paper adds the paper preset's
+per-step time (ResNet18, width 512) on this machine, for the estimates in docs/benchmark.md. Prints a table and writes JSON; the JSON names the datasets by folder name, repo id,
 episode count and content hash (forge_datasets.dataset_format.dataset_identity), never by a local path.
 """
 
@@ -24,6 +26,7 @@ import json
 import os
 import platform
 import re
+import statistics
 import subprocess
 import sys
 from datetime import datetime
@@ -77,6 +80,8 @@ def main(argv=None) -> None:
                    help="time only the steps after this one, in every run (e.g. past the first epoch, where forge's "
                         "stage 2 computes each frame's System 2 condition once: its steady state)")
     p.add_argument("--modes", default="before,after", help="before (lerobot-train), after (forge-train), or both")
+    p.add_argument("--repeat", type=int, default=1,
+                   help="run every method this many times, in turn, and report the medians (a shared machine drifts)")
     p.add_argument("--paper", action="store_true", help="also the paper preset (after only)")
     p.add_argument("--paper-steps", type=int, default=40, help="the paper preset's steps (per run)")
     p.add_argument("--out", type=Path, default=Path("/tmp/forge_training_speed"))
@@ -84,6 +89,8 @@ def main(argv=None) -> None:
     args = p.parse_args(argv)
     if not args.modes or not set(args.modes.split(",")) <= {"before", "after"}:
         p.error(f"--modes {args.modes!r}: a comma list of before, after")
+    if args.repeat < 1:
+        p.error(f"--repeat {args.repeat}: a count >= 1")
     if args.from_step < 0:
         p.error(f"--from-step {args.from_step}: a step number >= 0")
     from forge_datasets.dataset_format import dataset_identity, read_splits, split_root
@@ -99,7 +106,9 @@ def main(argv=None) -> None:
     todo = [(m, mode, "cpu") for m in args.methods.split(",") for mode in args.modes.split(",")]
     if args.paper:
         todo += [(m, "after", "paper") for m in ("stage1", "forge", "fm")]
-    for method, mode, preset in sorted(todo, key=lambda x: (x[0] != "stage1", x[2] != "cpu")):
+    timed: dict = {}  # (preset, method, mode) -> one parse() per repeat
+    order = sorted(todo, key=lambda x: (x[0] != "stage1", x[2] != "cpu"))
+    for rep, (method, mode, preset) in ((r, x) for r in range(args.repeat) for x in order):
         out = args.out / preset
         run = runs(out, preset)[method]
         flags = [f for f in run.flags if not f.startswith("--policy.keypoint_model_path")]
@@ -121,14 +130,30 @@ def main(argv=None) -> None:
                "--wandb.enable=false", f"--num_workers={workers}", "--seed=1000", f"--output_dir={run_dir}"]
         if "--policy.type=forge" in flags:
             cmd.append(f"--policy.scheduler_decay_steps={steps}")
-        print(f"{preset} {method} {mode}: {trainer}, {steps} steps", flush=True)
+        print(f"{preset} {method} {mode}: {trainer}, {steps} steps" + (f" (repeat {rep + 1}/{args.repeat})" if args.repeat > 1 else ""),
+              flush=True)
         with open(log, "w") as f:
             rc = subprocess.run(cmd, stdout=f, stderr=subprocess.STDOUT, env={**os.environ, "HF_HUB_OFFLINE": "1"}).returncode
         if rc != 0:
             raise SystemExit(f"error: {trainer} for {method} failed (exit {rc}); see {log}")
+        timed.setdefault((preset, method, mode), []).append(
+            parse(log, args.batch_size, args.log_freq, args.from_step if preset == "cpu" and method != "dp" else 0))
+        # the median over the repeats (a shared machine's speed drifts between runs: each repeat runs every method once)
+        xs = timed[(preset, method, mode)]
+        walls = [x["wall_samples_per_s"] for x in xs if x["wall_samples_per_s"]]
         results.setdefault(preset, {}).setdefault(method, {})[mode] = {
             "trainer": trainer, "num_workers": workers, "steps": steps,
-            **parse(log, args.batch_size, args.log_freq, args.from_step if preset == "cpu" and method != "dp" else 0)}
+            **{k: statistics.median(x[k] for x in xs) for k in ("updt_s", "data_s", "step_s", "samples_per_s")},
+            "data_share_of_update": statistics.median(x["data_share_of_update"] for x in xs),
+            "wall_samples_per_s": statistics.median(walls) if walls else None, "log_windows": xs[0]["log_windows"],
+            **({"repeats": xs} if len(xs) > 1 else {})}
+    # stage 2's update against fm's, repeat by repeat (the aim: <= 1.1x)
+    over_fm: dict = {}
+    for (preset, method, mode), xs in timed.items():
+        fm = timed.get((preset, "fm", mode))
+        if method == "forge" and fm:
+            ratios = [a["updt_s"] / b["updt_s"] for a, b in zip(xs, fm)]
+            over_fm.setdefault(preset, {})[mode] = {"median": statistics.median(ratios), "repeats": ratios}
     print(f"\n{'preset':6} {'run':7} {'mode':7} {'updt_s':>7} {'data_s':>7} {'samples/s':>9} {'wall smp/s':>10} {'speed-up':>8}")
     for preset, by in results.items():
         for method, r in by.items():
@@ -141,12 +166,17 @@ def main(argv=None) -> None:
                 wall = f"{x['wall_samples_per_s']:.0f}" if x["wall_samples_per_s"] else "--"
                 print(f"{preset:6} {method:7} {mode:7} {x['updt_s']:7.3f} {x['data_s']:7.3f} {x['samples_per_s']:9.0f} "
                       f"{wall:>10} {sp:>8}")
+    for preset, by in over_fm.items():
+        for mode, r in by.items():
+            print(f"{preset} {mode}: forge's stage-2 update / fm's: {r['median']:.2f}x "
+                  f"(repeats: {', '.join(f'{x:.2f}' for x in r['repeats'])})")
     args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps({
         "command": "python benchmarks/training_speed.py " + " ".join(portable(argv if argv is not None else sys.argv[1:])),
         "dataset": dataset_identity(args.dataset, repo), "dataset_seen": dataset_identity(seen, f"{repo}_seen"),
         "machine": f"{platform.machine()} {os.cpu_count()} cores", "image_size": side, "batch_size": args.batch_size,
-        "dataset_frames": info["total_frames"], "from_step": args.from_step, "results": results}, indent=1))
+        "dataset_frames": info["total_frames"], "from_step": args.from_step, "repeat": args.repeat, "results": results,
+        "forge_over_fm_update": over_fm}, indent=1))
     print(f"wrote {args.json}")
 
 

@@ -342,11 +342,13 @@ def test_the_page_sets_system_2_variants_side_by_side():
     assert planner_variants([table("absolute", 2.5)]) == ""  # one System 2: nothing to compare
     rows = planner_variants([table("absolute", 2.5), table("relative", 2.6), table("absolute", 2.2, keypoint_shift=4)])
     rows = rows.splitlines()[-3:]
-    assert rows[0].startswith("| absolute | 0 | 8 | 10 | 2.50 | 0.78 |") and rows[1].startswith("| relative | 0 | 8 | 10 | 2.60 | 0.81 |")
-    assert rows[2].startswith("| absolute | 4 | 8 | 10 | 2.20 | 0.69 |")
+    assert rows[0].startswith("| not recorded | absolute | 0 | 8 | 10 | 2.50 | 0.78 |")
+    assert rows[1].startswith("| not recorded | relative | 0 | 8 | 10 | 2.60 | 0.81 |")
+    assert rows[2].startswith("| not recorded | absolute | 4 | 8 | 10 | 2.20 | 0.69 |")
     one_step = table("absolute", 2.3)
     one_step["curve"][-1]["system2_steps"] = 1  # how the planner table sampled it (--keypoint-steps 1)
-    assert "| absolute | 0 | 8 | 1 | 2.30 |" in planner_variants([table("absolute", 2.5), one_step])
+    one_step["dataset"] = {"sha256": "4457caecf2c4"}  # the training build it was measured on
+    assert "| `4457caec` | absolute | 0 | 8 | 1 | 2.30 |" in planner_variants([table("absolute", 2.5), one_step])
 
 
 def test_a_system_2_run_of_another_keypoint_history_is_refused(tmp_path):
@@ -387,7 +389,7 @@ def test_keypoint_steps_reach_every_run_that_acts_on_system_2s_plans_and_a_reuse
     from lerobot_policy_forge.benchmark.cli import parse_args
 
     default = parse_args(["--dataset", str(tmp_path), "--out", str(tmp_path / "o")])
-    assert (default.keypoint_steps, default.keypoint_shift) == (1, 4)  # spelled out: the policy's default, the shift
+    assert (default.keypoint_steps, default.keypoint_shift) == (1, 8)  # spelled out: the policy's default, the shift
 
     run_dir = tmp_path / "runs" / "forge"
     model = run_dir / "checkpoints" / "last" / "pretrained_model"

@@ -76,9 +76,10 @@ def parse_args(argv=None):
     p.add_argument("--keypoint-history", default="absolute", choices=["absolute", "relative"],
                    help="System 2's --policy.keypoint_history (stage 2 takes it from stage 1): absolute points, or "
                         "offsets from x_t in motion units (docs/policy.md)")
-    p.add_argument("--keypoint-shift", type=int, default=4,
+    p.add_argument("--keypoint-shift", type=int, default=8,
                    help="System 2's training augmentation --policy.keypoint_shift_augment: the image and its "
-                        "keypoints moved by one random offset of up to N pixels (default 4, 0: off; docs/policy.md)")
+                        "keypoints moved by one random offset of up to N pixels (default 8, measured at 64 px; "
+                        "0: off; docs/policy.md)")
     p.add_argument("--keypoint-steps", type=int, default=None,
                    help="System 2's sampling steps --policy.keypoint_inference_steps in the runs that act on its plans "
                         "and in the planner table (default: the policy's, 1; docs/policy.md, 'How System 2 samples')")

@@ -63,7 +63,7 @@ table's JSON when the action policies' budget matches; a row that acted on Syste
 System 2 it had), `--preset cpu|paper`, `--stage1-steps` (System 2's, twice
 `--steps` by default as the paper's 240k vs 120k), `--planner-dataset` (held-out episodes for the
 planner table), `--keypoint-history`, `--keypoint-shift` and `--keypoint-steps` (System 2's history
-input, training augmentation, default 4 px, and sampling steps, default the policy's 1; docs/policy.md), `--batch-size`, `--eval-seed` (1000; the builder's seeds are >= 100000, so
+input, training augmentation, default 8 px, and sampling steps, default the policy's 1; docs/policy.md), `--batch-size`, `--eval-seed` (1000; the builder's seeds are >= 100000, so
 evaluation never replays a training episode), `--eval-jobs` (lerobot-eval processes at once, 2),
 `--device`.
 
@@ -225,12 +225,14 @@ def planner_variants(tables: list[dict]) -> str:
     if len(tables) < 2:
         return ""
     lines = ["System 2 variants, last checkpoint, unseen tools (one sample; ratio to copying x_t):\n",
-             "| keypoint history | shift augmentation (px) | stage-1 steps | sampling steps | ADE px | ratio | hitting point px | ratio | plans (<= 0.7x)? |",
-             "|---|---|---|---|---|---|---|---|---|"]
+             "| build | keypoint history | shift augmentation (px) | stage-1 steps | sampling steps | ADE px | ratio | hitting point px | ratio | plans (<= 0.7x)? |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for t in tables:
         last, v = t["curve"][-1], t["verdict"]
         one = last["one_sample"]["unseen"]
-        lines.append(f"| {t['budget'].get('keypoint_history', 'absolute')} | {t['budget'].get('keypoint_shift', 0)} | "
+        # the training build by content hash (the same command builds other demonstrations on another CPU)
+        build = f"`{t['dataset']['sha256'][:8]}`" if t.get("dataset", {}).get("sha256") else "not recorded"
+        lines.append(f"| {build} | {t['budget'].get('keypoint_history', 'absolute')} | {t['budget'].get('keypoint_shift', 0)} | "
                      f"{last['step']} | {last.get('system2_steps', 10)} | {one['ade']:.2f} | "
                      f"{v['ade_ratio']:.2f} | {one['hit']:.2f} | {v['hit_ratio']:.2f} | {'yes' if v['plans'] else 'no'} |")
     return "\n".join(lines) + "\n"
@@ -301,7 +303,9 @@ def write_report(results_dir: Path, docs: Path, figure: Path) -> None:
         steps = p["curve"][-1].get("system2_steps", 10) if p.get("curve") else 10
         parts.append(f"`forge-benchmark --table planner`, {p['preset']} preset, stage 1 {b['stage1_steps']} steps x batch "
                      f"{b['batch_size']}, shift augmentation {b.get('keypoint_shift', 0)} px, plans sampled in {steps} ODE "
-                     f"step{'s' if steps != 1 else ''} (docs/policy.md, \"How System 2 samples\").\n")
+                     f"step{'s' if steps != 1 else ''} (docs/policy.md, \"How System 2 samples\")"
+                     + (f"; training build `{p['dataset']['repo_id']}`, content hash `{p['dataset']['sha256'][:8]}`"
+                        if p.get("dataset", {}).get("sha256") else "") + ".\n")
         parts.append(planner_markdown(p) + "\n")
         parts.append("![System 2's plan error against training step](figures/planner.png)\n")
         parts.append(planner_variants([p, *[json.loads(v.read_text()) for v in
