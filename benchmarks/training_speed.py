@@ -107,6 +107,7 @@ def main(argv=None) -> None:
     if args.paper:
         todo += [(m, "after", "paper") for m in ("stage1", "forge", "fm")]
     timed: dict = {}  # (preset, method, mode) -> one parse() per repeat
+    run_of: dict = {}  # (preset, method, mode) -> its trainer, workers, steps
     order = sorted(todo, key=lambda x: (x[0] != "stage1", x[2] != "cpu"))
     for rep, (method, mode, preset) in ((r, x) for r in range(args.repeat) for x in order):
         out = args.out / preset
@@ -138,13 +139,14 @@ def main(argv=None) -> None:
             raise SystemExit(f"error: {trainer} for {method} failed (exit {rc}); see {log}")
         timed.setdefault((preset, method, mode), []).append(
             parse(log, args.batch_size, args.log_freq, args.from_step if preset == "cpu" and method != "dp" else 0))
-        # the median over the repeats (a shared machine's speed drifts between runs: each repeat runs every method once)
-        xs = timed[(preset, method, mode)]
+        run_of[(preset, method, mode)] = {"trainer": trainer, "num_workers": workers, "steps": steps}
+    # the median over the repeats (a shared machine's speed drifts between runs: each repeat runs every method once)
+    for (preset, method, mode), xs in timed.items():
         walls = [x["wall_samples_per_s"] for x in xs if x["wall_samples_per_s"]]
         results.setdefault(preset, {}).setdefault(method, {})[mode] = {
-            "trainer": trainer, "num_workers": workers, "steps": steps,
-            **{k: statistics.median(x[k] for x in xs) for k in ("updt_s", "data_s", "step_s", "samples_per_s")},
-            "data_share_of_update": statistics.median(x["data_share_of_update"] for x in xs),
+            **run_of[(preset, method, mode)],
+            **{k: statistics.median(x[k] for x in xs)
+               for k in ("updt_s", "data_s", "step_s", "samples_per_s", "data_share_of_update")},
             "wall_samples_per_s": statistics.median(walls) if walls else None, "log_windows": xs[0]["log_windows"],
             **({"repeats": xs} if len(xs) > 1 else {})}
     # stage 2's update against fm's, repeat by repeat (the aim: <= 1.1x)
