@@ -218,6 +218,13 @@ def print_table(t: dict) -> None:
         print(f"not run: {', '.join(t['missing'])}")
 
 
+def build_hash(t: dict) -> str | None:
+    """A table's training build by its content hash, short (the same command builds other demonstrations
+    on another CPU: docs/dataset.md); None for a JSON written before the hash was recorded."""
+    sha = t.get("dataset", {}).get("sha256")
+    return f"`{sha[:8]}`" if sha else None
+
+
 def planner_variants(tables: list[dict]) -> str:
     """System 2 trained other ways (benchmark_planner_*.json beside benchmark_planner.json, e.g. from
     forge-benchmark --table planner --keypoint-history relative --results-dir ...), side by side at their
@@ -230,9 +237,7 @@ def planner_variants(tables: list[dict]) -> str:
     for t in tables:
         last, v = t["curve"][-1], t["verdict"]
         one = last["one_sample"]["unseen"]
-        # the training build by content hash (the same command builds other demonstrations on another CPU)
-        build = f"`{t['dataset']['sha256'][:8]}`" if t.get("dataset", {}).get("sha256") else "not recorded"
-        lines.append(f"| {build} | {t['budget'].get('keypoint_history', 'absolute')} | {t['budget'].get('keypoint_shift', 0)} | "
+        lines.append(f"| {build_hash(t) or 'not recorded'} | {t['budget'].get('keypoint_history', 'absolute')} | {t['budget'].get('keypoint_shift', 0)} | "
                      f"{last['step']} | {last.get('system2_steps', 10)} | {one['ade']:.2f} | "
                      f"{v['ade_ratio']:.2f} | {one['hit']:.2f} | {v['hit_ratio']:.2f} | {'yes' if v['plans'] else 'no'} |")
     return "\n".join(lines) + "\n"
@@ -304,8 +309,8 @@ def write_report(results_dir: Path, docs: Path, figure: Path) -> None:
         parts.append(f"`forge-benchmark --table planner`, {p['preset']} preset, stage 1 {b['stage1_steps']} steps x batch "
                      f"{b['batch_size']}, shift augmentation {b.get('keypoint_shift', 0)} px, plans sampled in {steps} ODE "
                      f"step{'s' if steps != 1 else ''} (docs/policy.md, \"How System 2 samples\")"
-                     + (f"; training build `{p['dataset']['repo_id']}`, content hash `{p['dataset']['sha256'][:8]}`"
-                        if p.get("dataset", {}).get("sha256") else "") + ".\n")
+                     + (f"; training build `{p['dataset']['repo_id']}`, content hash {build_hash(p)}" if build_hash(p) else "")
+                     + ".\n")
         parts.append(planner_markdown(p) + "\n")
         parts.append("![System 2's plan error against training step](figures/planner.png)\n")
         parts.append(planner_variants([p, *[json.loads(v.read_text()) for v in
@@ -322,7 +327,7 @@ def write_report(results_dir: Path, docs: Path, figure: Path) -> None:
         if t.get("dataset"):
             d = t["dataset"]
             parts.append(f"Dataset: `{d['repo_id']}`, {d['episodes']} MPPI demonstrations ({d['episodes_per_tool_setting']} "
-                         f"per tool x setting, {d['frames']} frames" + (f", content hash `{d['sha256'][:8]}`" if d.get("sha256") else "")
+                         f"per tool x setting, {d['frames']} frames" + (f", content hash {build_hash(t)}" if build_hash(t) else "")
                          + "), stage 2 and the baselines on the "
                          f"{d['seen_episodes']} of the seen tools.\n")
         s1 = t["budget"].get("stage1_steps")
