@@ -151,10 +151,17 @@ def test_plan_cache_reuse_still_reuses_each_frames_plan(tmp_path):
     assert calls == [4, 4, 2]  # frames 14, 15 are new
 
 
+def as_saved(now, saved) -> bool:
+    """Equal to a fixture's saved output up to float32 rounding: the fixtures were saved on an Intel CPU, and
+    another CPU's vector kernels differ in the last bit (measured on an AMD EPYC: 2.4e-7 in the actions,
+    3.8e-6 px in the plans); any change of what the code computes moves them by pixels."""
+    return torch.allclose(now, saved, rtol=0, atol=1e-4)
+
+
 def test_a_version1_checkpoint_loads_and_acts_as_before():
     """tests/lerobot_forge/fixtures/forge_v1_stage2 was saved by the code before displacement coordinates (a
     stage-2 forge, System 2 flowing absolute keypoints, System 1 on the plan alone, plan_cache_reuse 3),
-    with its actions and plan for fixed inputs and noise: today's code reproduces them exactly."""
+    with its actions and plan for fixed inputs and noise: today's code reproduces them (to float32 rounding)."""
     expected = torch.load(FIXTURE / "expected_outputs.pt")
     assert "config_version" not in json.loads((FIXTURE / "config.json").read_text())
     policy = ForgePolicy.from_pretrained(FIXTURE)
@@ -163,10 +170,10 @@ def test_a_version1_checkpoint_loads_and_acts_as_before():
         ("absolute", False, False, 1)
     torch.manual_seed(5)
     actions = policy.predict_action_chunk(expected["obs"])
-    assert torch.equal(actions, expected["actions"])
-    assert torch.equal(policy.last_keypoint_plan, expected["plan"])
+    assert as_saved(actions, expected["actions"])
+    assert as_saved(policy.last_keypoint_plan, expected["plan"])
     torch.manual_seed(6)
-    assert torch.equal(policy.predict_keypoints(expected["obs"]), expected["plan_seed6"])
+    assert as_saved(policy.predict_keypoints(expected["obs"]), expected["plan_seed6"])
 
 
 def test_planner_metric_errors_and_baselines():
@@ -272,7 +279,7 @@ def test_a_checkpoint_saved_before_the_relative_history_reads_absolute_points():
     assert "keypoint_inference_steps" not in json.loads((fixture / "config.json").read_text())
     assert policy.keypoint_flow.inference_steps == policy.config.num_inference_steps == 10
     torch.manual_seed(7)
-    assert torch.equal(policy.predict_keypoints(expected["obs"]), expected["plan_seed7"])
+    assert as_saved(policy.predict_keypoints(expected["obs"]), expected["plan_seed7"])
     policy.config.keypoint_history = "relative"  # the same weights reading the other input: another plan
     torch.manual_seed(7)
     assert not torch.allclose(policy.predict_keypoints(expected["obs"]), expected["plan_seed7"])
