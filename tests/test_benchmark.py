@@ -439,3 +439,39 @@ def test_rows_of_another_system_2_merge_with_their_own_label(tmp_path):
     built = {**old, "dataset": {"sha256": "aaaa"}}
     assert list(merge_rows(built, {**new, "dataset": {"sha256": "aaaa"}}, tmp_path)["methods"]) == ["fm", "atm", "forge"]
     assert list(merge_rows(built, {**new, "dataset": {"sha256": "bbbb"}}, tmp_path)["methods"]) == ["forge"]
+
+
+def test_a_table_of_another_build_is_kept_beside_the_new_one(tmp_path):
+    """Rows of a new build replace Table 1, and the old build's table moves to benchmark_main_build_HASH.json;
+    the page shows it as its own table, and a FORGE row retrained on that build is set beside that table,
+    never beside the new build's rows."""
+    from lerobot_policy_forge.benchmark.report import other_builds_markdown
+    from lerobot_policy_forge.benchmark.runner import archive_of
+
+    def row(k, seed="1000"):
+        overall = {"successes": k, "n": 270, "rate": k / 270, "ci95": [0.0, 1.0]}
+        return {"results": [{"tool": "book", "setting": 1, "n": 270, "successes": k}],
+                "per_tool": {"book": {"rate": k / 270}}, "overall": overall, "seeds": {seed: overall}}
+    base = {"table": "main", "preset": "cpu", "config_version": 2, "paper": {}, "hypotheses": {},
+            "episodes_per_setting": 30, "eval_seed": 1000,
+            "budget": {"steps": 4000, "stage1_steps": 8000, "batch_size": 64, "seeds": [1000], "keypoint_shift": 0}}
+    old = {**base, "dataset": {"sha256": "a" * 64, "repo_id": "local/toolhit64", "episodes": 210, "frames": 11371},
+           "methods": {"forge": row(87), "fm": row(86)}}
+    new = {**base, "dataset": {"sha256": "b" * 64}, "methods": {"forge": row(120), "fm": row(90)}}
+    assert archive_of(old, {**new, "dataset": old["dataset"]}, tmp_path, "main") is None  # one build: merged, not kept
+    assert archive_of({**old, "dataset": {}}, new, tmp_path, "main") is None  # written before the hash: nothing to name
+    kept = archive_of(old, new, tmp_path, "main")
+    assert kept == tmp_path / "benchmark_main_build_aaaaaaaa.json"
+    kept.write_text(json.dumps(old))
+    variant = {**base, "dataset": old["dataset"], "budget": {**base["budget"], "keypoint_shift": 4, "keypoint_steps": 1},
+               "methods": {"forge": row(97)}}
+    (tmp_path / "benchmark_main_forge_shift4_steps1.json").write_text(json.dumps(variant))
+    page = other_builds_markdown(new, tmp_path)
+    assert "### Table 1 on build `aaaaaaaa`" in page and "11371 frames" in page
+    table, beside = page.split("### FORGE on another System 2")
+    assert "| 1000 | 97/270" in beside and "86/270" in beside and "90/270" not in beside  # FM of its own build
+    assert "FORGE, build aaaaaaaa" in beside
+    # a row whose build has no table here is named, not set beside another build's
+    (tmp_path / "benchmark_main_build_aaaaaaaa.json").unlink()
+    page = other_builds_markdown(new, tmp_path)
+    assert "97/270" not in page and "Not shown (no Table 1 of their build here): benchmark_main_forge_shift4_steps1.json" in page

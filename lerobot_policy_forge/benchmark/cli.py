@@ -48,7 +48,7 @@ from lerobot_forge.spec import SETTINGS
 
 from .report import print_table, write_report
 from .results import hypotheses
-from .runner import check_dataset, merge_rows, run_table
+from .runner import archive_of, check_dataset, merge_rows, run_table
 from .spec import LABELS, TABLES, BenchmarkError, methods
 
 
@@ -193,8 +193,14 @@ def main(argv: list[str] | None = None) -> None:
             t = run_table(table, names, args)
             args.results_dir.mkdir(parents=True, exist_ok=True)
             path = args.results_dir / f"benchmark_{table}.json"
-            if path.exists() and set(names) != set(TABLES[table]):  # a subset of rows: keep the others
-                t = merge_rows(json.loads(path.read_text()), t, args.out)
+            if path.exists():
+                old = json.loads(path.read_text())
+                kept = archive_of(old, t, args.results_dir, table)
+                if kept is not None:  # a table of another build is not overwritten: it moves aside, whole
+                    kept.write_text(path.read_text())
+                    print(f"note: the table trained on build {kept.stem.rsplit('_', 1)[1]} is kept as {kept}", flush=True)
+                if set(names) != set(TABLES[table]):  # a subset of rows: keep the others
+                    t = merge_rows(old, t, args.out)
             t["methods"] = {n: t["methods"][n] for n in TABLES[table] if n in t["methods"]}  # the table's order
             t["missing"] = [n for n in TABLES[table] if n not in t["methods"]]
             t["hypotheses"] = hypotheses(table, t["methods"])

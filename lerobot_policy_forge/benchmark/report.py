@@ -59,8 +59,8 @@ under `--out/runs/`; a finished run is skipped, a killed one continues with `--r
 last checkpoint (`--save-freq`), a killed evaluation is redone for that tool only, and rerunning a
 finished benchmark only rewrites the tables. Other options: `--table
 main|representation|diversity|tracking|planner|all`, `--methods` (a subset of rows, merged into the
-table's JSON when the action policies' budget matches; a row that acted on System 2's plans names the
-System 2 it had), `--preset cpu|paper`, `--stage1-steps` (System 2's, twice
+table's JSON when the action policies' budget and the build match; a row that acted on System 2's plans
+names the System 2 it had; a table of another build is kept as `benchmark_TABLE_build_HASH.json`), `--preset cpu|paper`, `--stage1-steps` (System 2's, twice
 `--steps` by default as the paper's 240k vs 120k), `--planner-dataset` (held-out episodes for the
 planner table), `--keypoint-history`, `--keypoint-shift` and `--keypoint-steps` (System 2's history
 input, training augmentation, default 8 px, and sampling steps, default the policy's 1; docs/policy.md), `--batch-size`, `--eval-seed` (1000; the builder's seeds are >= 100000, so
@@ -168,9 +168,10 @@ def budget_system2(t: dict, name: str) -> dict | None:
             "stage1_steps": b["stage1_steps"], "steps": t["methods"][name].get("system2_steps", 10)}
 
 
-def variant_markdown(main: dict, variant: dict, source: str) -> str:
+def variant_markdown(main: dict, variant: dict, source: str, base: str = "Table 1") -> str:
     """A FORGE row retrained on another System 2 at the main table's budget, seed by seed beside the main
-    table's FORGE and FM of the same seeds (one-sided two-proportion z-tests)."""
+    table's FORGE and FM of the same seeds (one-sided two-proportion z-tests). `main` is the table of the
+    variant's own build; `base` names it in the column heads."""
     v = variant["methods"].get("forge")
     if v is None or main["budget"].get("steps") != variant["budget"].get("steps"):
         return ""
@@ -179,13 +180,13 @@ def variant_markdown(main: dict, variant: dict, source: str) -> str:
     old_label = system2_label(main["methods"]["forge"].get("system2") or budget_system2(main, "forge")) \
         if "forge" in main["methods"] else "--"
     seeds = ",".join(map(str, b["seeds"]))
-    lines = [f"### FORGE on the one-step System 2 ({source})\n",
+    lines = [f"### FORGE on another System 2 ({source})\n",
              f"`forge-benchmark --table main --methods forge --seeds {seeds} --steps {b['steps']} --keypoint-shift "
              f"{b.get('keypoint_shift', 0)} --keypoint-steps {b.get('keypoint_steps')}`: the FORGE row retrained at the "
-             f"table's budget on System 2 {label} (the planner table above), against the table's FORGE ({old_label}) "
+             f"table's budget on System 2 {label}, on the same build, against that table's FORGE ({old_label}) "
              "and FM of the same training seeds, 30 rollouts per unseen tool x setting; p: one-sided two-proportion "
              "z-test that this row is higher.\n",
-             "| seed | FORGE, this System 2 | FORGE, Table 1 | p | FM, Table 1 | p |", "|---|---|---|---|---|---|"]
+             f"| seed | FORGE, this System 2 | FORGE, {base} | p | FM, {base} | p |", "|---|---|---|---|---|---|"]
     for seed, r in v.get("seeds", {}).items():
         cells = [f"{seed}", fmt(r["successes"], r["n"])]
         for other in ("forge", "fm"):
@@ -223,6 +224,41 @@ def build_hash(t: dict) -> str | None:
     on another CPU: docs/dataset.md); None for a JSON written before the hash was recorded."""
     sha = t.get("dataset", {}).get("sha256")
     return f"`{sha[:8]}`" if sha else None
+
+
+def other_builds_markdown(main: dict, results_dir: Path) -> str:
+    """Table 1's companions in RESULTS_DIR: FORGE rows retrained on another System 2
+    (`benchmark_main_*.json`), each beside the table of its own build, and Table 1 as it was run on other
+    builds (`benchmark_main_build_HASH.json`: forge-benchmark keeps a table there when rows of another
+    build replace it). Rows of two builds are never set side by side: the same command builds other
+    demonstrations on another CPU (docs/dataset.md)."""
+    files = sorted(Path(results_dir).glob("benchmark_main_*.json"))
+    builds = {f: json.loads(f.read_text()) for f in files if f.stem.startswith("benchmark_main_build_")}
+    variants = {f: json.loads(f.read_text()) for f in files if f not in builds}
+
+    def variants_of(table: dict, base: str) -> list[str]:
+        return [variant_markdown(table, v, f"benchmarks/results/{f.name}", base) for f, v in variants.items()
+                if build_hash(v) == build_hash(table)]
+
+    parts = variants_of(main, "Table 1")
+    for f, t in builds.items():
+        b, d = t["budget"], t.get("dataset", {})
+        parts.append(f"### Table 1 on build {build_hash(t)} (benchmarks/results/{f.name})\n")
+        parts.append(f"The same table on another build (`{d.get('repo_id')}`, {d.get('episodes')} demonstrations, "
+                     f"{d.get('frames')} frames, content hash {build_hash(t)}), {b['steps']} steps x batch "
+                     f"{b['batch_size']} per run (System 2: {b.get('stage1_steps')} steps), "
+                     f"{t['episodes_per_setting']} rollouts per tool x setting from seed {t['eval_seed']}: "
+                     "its rows are not comparable with the table above, trained on other demonstrations.\n")
+        parts.append(table_markdown(t) + "\n")
+        for h, v in t["hypotheses"].items():
+            tests = "; ".join(f"{k}: {x['a']} vs {x['b']} (p = {x['p_a_gt_b']:.3f})" for k, x in v["tests"].items())
+            parts.append(f"- **{h}** ({v['claim']}): **{v['verdict']}**. {tests}.")
+        parts.append("")
+        parts += variants_of(t, f"build {build_hash(t).strip('`')}")
+    lost = [f.name for f, v in variants.items() if build_hash(v) not in {build_hash(x) for x in [main, *builds.values()]}]
+    if lost:
+        parts.append(f"Not shown (no Table 1 of their build here): {', '.join(lost)}.\n")
+    return "\n".join(parts)
 
 
 def planner_variants(tables: list[dict]) -> str:
@@ -282,10 +318,11 @@ def one_session_markdown(o: dict) -> str:
             f"the build {h(o['build_s'])}, the benchmark {h(o['benchmark_s'])} (training runs, min: {train}; "
             f"{o['evaluation_clock_total_s'] / 60:.0f} min of lerobot-eval's clock, 2 at a time), "
             f"**{h(o['total_s'])} in all**: {'within' if o['within_aim_2_5h'] else 'over'} the aim of 2.5 h, "
-            f"{'inside' if o['fits_session_3h'] else 'outside'} a 3-hour session. The build "
-            f"{'held the same bytes as' if o['dataset_same_as_reference'] else 'differed from'} the committed one "
-            f"(content hash); the rates {'were the same' if same else 'differed'} "
-            f"({', '.join(f'{k} {v['overall']}' for k, v in o['rates'].items())}; committed: "
+            f"{'inside' if o['fits_session_3h'] else 'outside'} a 3-hour session. The build (content hash "
+            f"`{o['dataset_sha256'][:8]}`) "
+            f"{'held the same bytes as' if o['dataset_same_as_reference'] else 'differed from'} the one committed "
+            f"at {o['reference_commit'][:7]}; the rates {'were the same' if same else 'differed'} "
+            f"({', '.join(f'{k} {v['overall']}' for k, v in o['rates'].items())}; committed then: "
             f"{', '.join(f'{k} {v['overall']}' for k, v in o['reference_rates'].items() if v)}). "
             f"`python benchmarks/one_session.py --log LOG` writes `benchmarks/results/one_session.json`.\n")
 
@@ -385,8 +422,7 @@ def write_report(results_dir: Path, docs: Path, figure: Path) -> None:
                          + (f" The whole table took {t['wall']['wall_s'] / 60:.0f} min of wall clock on this machine "
                             f"({t['wall']['note']})." if t.get("wall") else "") + "\n")
         if name == "main":
-            for f in sorted(Path(results_dir).glob("benchmark_main_*.json")):
-                parts.append(variant_markdown(t, json.loads(f.read_text()), f"benchmarks/results/{f.name}"))
+            parts.append(other_builds_markdown(t, results_dir))
         session = Path(results_dir) / "one_session.json"
         if name == "main" and session.exists():
             parts.append(one_session_markdown(json.loads(session.read_text())))

@@ -117,6 +117,17 @@ def system2_steps(config_json: Path) -> int | None:
     return cfg.get("keypoint_inference_steps") or cfg.get("num_inference_steps", 10)
 
 
+def archive_of(old: dict, new: dict, results_dir: Path, table: str) -> Path | None:
+    """Where a table's JSON trained on another build (content hash) than `new` is kept when `new` replaces
+    it: `benchmark_{table}_build_{hash8}.json` beside it (the page shows it as that build's table; a file
+    kept there before is older than `old`, which replaces it); None when both are of one build or when `old`
+    predates the hash."""
+    had, has = old.get("dataset", {}).get("sha256"), new.get("dataset", {}).get("sha256")
+    if not had or had == has:
+        return None
+    return Path(results_dir) / f"benchmark_{table}_build_{had[:8]}.json"
+
+
 def merge_rows(old: dict, new: dict, out: Path) -> dict:
     """`new`'s rows over `old`'s (a table's JSON) when both were trained on the same build (content hash) at
     the same action-policy budget, preset and config version; else `new` alone, saying which rows it drops.
