@@ -475,3 +475,25 @@ def test_a_table_of_another_build_is_kept_beside_the_new_one(tmp_path):
     (tmp_path / "benchmark_main_build_aaaaaaaa.json").unlink()
     page = other_builds_markdown(new, tmp_path)
     assert "97/270" not in page and "Not shown (no Table 1 of their build here): benchmark_main_forge_shift4_steps1.json" in page
+
+
+def test_the_tables_wall_clock_counts_the_time_spent_in_it(tmp_path):
+    """A run reused from an earlier session and the hours between sessions are not time the table took:
+    its wall clock is the union of its training and evaluation intervals, overlaps counted once."""
+    import os
+    from types import SimpleNamespace
+
+    from lerobot_policy_forge.benchmark.runner import benchmark_wall
+
+    def at(path, end, text):
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(text)
+        os.utime(path, (end, end))
+    t0 = 1_000_000.0
+    at(tmp_path / "runs" / "stage1" / "benchmark_wall_s.json", t0 + 100, json.dumps({"wall_s": 100}))  # a session before
+    at(tmp_path / "runs" / "forge" / "benchmark_wall_s.json", t0 + 10_000 + 60, json.dumps({"wall_s": 60}))
+    for tool, end in (("scoop", 30), ("shoe", 40)):  # two evaluations at once, 30 s each: 40 s of clock
+        at(tmp_path / "eval" / "forge" / tool / "eval_info.json", t0 + 10_060 + end, json.dumps({"overall": {"eval_s": 30}}))
+    wall = benchmark_wall(SimpleNamespace(out=tmp_path), {"stage1", "forge"})
+    assert wall["wall_s"] == pytest.approx(100 + 60 + 40) and wall["span_s"] == pytest.approx(10_100)
+    assert benchmark_wall(SimpleNamespace(out=tmp_path / "none"), {"forge"}) == {}

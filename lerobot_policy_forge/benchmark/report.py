@@ -420,7 +420,9 @@ def write_report(results_dir: Path, docs: Path, figure: Path) -> None:
                          f"{sum(e['lerobot_eval_calls'] for e in ev.values())} lerobot-eval calls, {total / 60:.0f} min of "
                          f"lerobot-eval's own clock ({t['budget'].get('eval_jobs', 2)} at a time)."
                          + (f" The whole table took {t['wall']['wall_s'] / 60:.0f} min of wall clock on this machine "
-                            f"({t['wall']['note']})." if t.get("wall") else "") + "\n")
+                            f"({t['wall']['note']}" + (f"; first start to last end {t['wall']['span_s'] / 60:.0f} min"
+                                                       if "span_s" in t["wall"] else "") + ")." if t.get("wall") else "")
+                         + "\n")
         if name == "main":
             parts.append(other_builds_markdown(t, results_dir))
         session = Path(results_dir) / "one_session.json"

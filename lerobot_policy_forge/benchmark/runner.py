@@ -147,7 +147,7 @@ def merge_rows(old: dict, new: dict, out: Path) -> dict:
     if why:
         dropped = sorted(set(old.get("methods", {})) - set(new["methods"]))
         if dropped:
-            print(f"note: the table's rows {', '.join(dropped)} were trained on {why}: not kept", flush=True)
+            print(f"note: the table's rows {', '.join(dropped)} were trained on {why}: not merged into it", flush=True)
         return new
     all_methods, all_runs = methods(out), runs(out, new.get("preset", "cpu"))
     kept = {}
@@ -371,17 +371,26 @@ def run_table(table: str, names: list[str], args) -> dict:
 
 
 def benchmark_wall(args, run_names: set[str]) -> dict:
-    """The benchmark's wall clock, from its files: the first log line of its runs' training to the last
-    evaluation written (so a resumed or re-printed benchmark reports the time its work took)."""
-    from datetime import datetime
-
-    starts = []
+    """The benchmark's wall clock, from its files: the union of its runs' training intervals (each run's
+    benchmark_wall_s.json, ending when it was written) and its evaluations' (lerobot-eval's own clock,
+    ending when eval_info.json was written), so that a run reused from an earlier session, or the hours
+    between two sessions, are not counted as time this table took; `span_s`: first start to last end."""
+    spans = []
     for r in run_names:
-        log = args.out / "logs" / f"{r}.log"
-        m = re.search(r"INFO (\d{4}-\d\d-\d\d \d\d:\d\d:\d\d)", log.read_text(errors="replace")) if log.exists() else None
-        if m:
-            starts.append(datetime.strptime(m.group(1), "%Y-%m-%d %H:%M:%S").timestamp())
-    ends = [f.stat().st_mtime for r in run_names for f in (args.out / "eval").glob(f"{r}*/*/eval_info.json")]
-    if not starts or not ends:
+        wall = args.out / "runs" / r / "benchmark_wall_s.json"
+        if wall.exists():
+            end = wall.stat().st_mtime
+            spans.append((end - json.loads(wall.read_text())["wall_s"], end))
+        for f in (args.out / "eval").glob(f"{r}*/*/eval_info.json"):  # its checkpoints' too; the union counts each once
+            end = f.stat().st_mtime
+            spans.append((end - json.loads(f.read_text())["overall"].get("eval_s", 0.0), end))
+    if not spans:
         return {}
-    return {"wall_s": max(ends) - min(starts), "note": "first training log line to the last evaluation written"}
+    busy, until = 0.0, float("-inf")
+    for a, b in sorted(spans):  # the union's length
+        if b > until:
+            busy += b - max(a, until)
+            until = b
+    return {"wall_s": busy, "span_s": max(b for _, b in spans) - min(a for a, _ in spans),
+            "note": "the union of its training and evaluation intervals: time spent in it, not the hours "
+                    "between sessions"}
