@@ -226,6 +226,15 @@ def build_hash(t: dict) -> str | None:
     return f"`{sha[:8]}`" if sha else None
 
 
+def hypotheses_markdown(t: dict) -> list[str]:
+    """A table's hypothesis verdicts, a bullet each, with the tests behind them."""
+    out = []
+    for h, v in t["hypotheses"].items():
+        tests = "; ".join(f"{k}: {x['a']} vs {x['b']} (p = {x['p_a_gt_b']:.3f})" for k, x in v["tests"].items())
+        out.append(f"- **{h}** ({v['claim']}): **{v['verdict']}**. {tests}.")
+    return out
+
+
 def other_builds_markdown(main: dict, results_dir: Path) -> str:
     """Table 1's companions in RESULTS_DIR: FORGE rows retrained on another System 2
     (`benchmark_main_*.json`), each beside the table of its own build, and Table 1 as it was run on other
@@ -250,9 +259,7 @@ def other_builds_markdown(main: dict, results_dir: Path) -> str:
                      f"{t['episodes_per_setting']} rollouts per tool x setting from seed {t['eval_seed']}: "
                      "its rows are not comparable with the table above, trained on other demonstrations.\n")
         parts.append(table_markdown(t) + "\n")
-        for h, v in t["hypotheses"].items():
-            tests = "; ".join(f"{k}: {x['a']} vs {x['b']} (p = {x['p_a_gt_b']:.3f})" for k, x in v["tests"].items())
-            parts.append(f"- **{h}** ({v['claim']}): **{v['verdict']}**. {tests}.")
+        parts += hypotheses_markdown(t)
         parts.append("")
         parts += variants_of(t, f"build {build_hash(t).strip('`')}")
     lost = [f.name for f, v in variants.items() if build_hash(v) not in {build_hash(x) for x in [main, *builds.values()]}]
@@ -380,9 +387,7 @@ def write_report(results_dir: Path, docs: Path, figure: Path) -> None:
         parts.append(table_markdown(t) + "\n")
         if t["missing"]:
             parts.append(f"Rows not run yet: {', '.join(LABELS.get(m, m) for m in t['missing'])}.\n")
-        for h, v in t["hypotheses"].items():
-            tests = "; ".join(f"{k}: {x['a']} vs {x['b']} (p = {x['p_a_gt_b']:.3f})" for k, x in v["tests"].items())
-            parts.append(f"- **{h}** ({v['claim']}): **{v['verdict']}**. {tests}.")
+        parts += hypotheses_markdown(t)
         if name == "main" and "full_condition" in t["hypotheses"]:
             parts.append("- The `forge` row's condition (the plan alone) became the policy's default on these same "
                          "rollouts, chosen over `forge_full` (docs/policy.md): a comparison of that row with another "
