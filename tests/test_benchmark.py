@@ -497,3 +497,16 @@ def test_the_tables_wall_clock_counts_the_time_spent_in_it(tmp_path):
     wall = benchmark_wall(SimpleNamespace(out=tmp_path), {"stage1", "forge"})
     assert wall["wall_s"] == pytest.approx(100 + 60 + 40) and wall["span_s"] == pytest.approx(10_100)
     assert benchmark_wall(SimpleNamespace(out=tmp_path / "none"), {"forge"}) == {}
+    # rows added by a later invocation (--methods atm): the merged table counts the kept rows' time too,
+    # from the old table's intervals (another --out) and from the kept runs' files in this one
+    from lerobot_policy_forge.benchmark.runner import merge_rows
+
+    at(tmp_path / "runs" / "atm" / "benchmark_wall_s.json", t0 + 20_000 + 50, json.dumps({"wall_s": 50}))
+    table = {"table": "main", "preset": "cpu", "config_version": 2, "budget": {"steps": 4000, "stage1_steps": 8000}}
+    old = {**table, "methods": {"fm": {}}, "training": {"fm": {}}, "evaluation": {},
+           "wall": {"wall_s": 30, "intervals": [[t0 - 5_000, t0 - 4_970]]}}  # fm, trained in another --out
+    new = {**table, "methods": {"atm": {}}, "training": {"atm": {}, "stage1": {}, "forge": {}}, "evaluation": {},
+           "wall": benchmark_wall(SimpleNamespace(out=tmp_path), {"atm"})}
+    assert new["wall"]["wall_s"] == pytest.approx(50)
+    merged = merge_rows(old, new, tmp_path)["wall"]
+    assert merged["wall_s"] == pytest.approx(30 + 100 + 60 + 40 + 50) and merged["span_s"] == pytest.approx(25_050)

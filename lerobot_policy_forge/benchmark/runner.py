@@ -11,6 +11,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from types import SimpleNamespace
 
 from lerobot_forge.spec import CONFIG_VERSION, OBS_ENV_STATE, OBS_IMAGE, OBS_KEYPOINTS, OBS_KEYPOINTS_FUTURE
 
@@ -160,8 +161,13 @@ def merge_rows(old: dict, new: dict, out: Path) -> dict:
                                   "keypoint_shift": ob.get("keypoint_shift", 0), "stage1_steps": ob.get("stage1_steps"),
                                   "steps": v.get("system2_steps", 10)}}
         kept[k] = v
-    return {**new, "methods": {**kept, **new["methods"]}, "training": {**old.get("training", {}), **new["training"]},
-            "evaluation": {**old.get("evaluation", {}), **new.get("evaluation", {})}}
+    merged = {**new, "methods": {**kept, **new["methods"]}, "training": {**old.get("training", {}), **new["training"]},
+              "evaluation": {**old.get("evaluation", {}), **new.get("evaluation", {})}}
+    # the wall clock of every row kept, not of this invocation's alone: the old table's intervals, and its
+    # runs' files where they are in this --out (a table written before the intervals were kept)
+    earlier = {"intervals": old.get("wall", {}).get("intervals", []) + new.get("wall", {}).get("intervals", [])}
+    merged["wall"] = benchmark_wall(SimpleNamespace(out=out), set(merged["training"]) | set(merged["evaluation"]), earlier)
+    return merged
 
 
 def check_keypoint_history(run: Run, run_dir: Path, args) -> None:
@@ -370,12 +376,14 @@ def run_table(table: str, names: list[str], args) -> dict:
     return t
 
 
-def benchmark_wall(args, run_names: set[str]) -> dict:
+def benchmark_wall(args, run_names: set[str], earlier: dict | None = None) -> dict:
     """The benchmark's wall clock, from its files: the union of its runs' training intervals (each run's
     benchmark_wall_s.json, ending when it was written) and its evaluations' (lerobot-eval's own clock,
     ending when eval_info.json was written), so that a run reused from an earlier session, or the hours
-    between two sessions, are not counted as time this table took; `span_s`: first start to last end."""
-    spans = []
+    between two sessions, are not counted as time this table took; `span_s`: first start to last end.
+    The intervals are kept (`intervals`), so that a table merged from several invocations (`earlier`: the
+    wall of the rows it keeps) counts the time of all of them, once."""
+    spans = [tuple(s) for s in (earlier or {}).get("intervals", [])]
     for r in run_names:
         wall = args.out / "runs" / r / "benchmark_wall_s.json"
         if wall.exists():
@@ -386,11 +394,13 @@ def benchmark_wall(args, run_names: set[str]) -> dict:
             spans.append((end - json.loads(f.read_text())["overall"].get("eval_s", 0.0), end))
     if not spans:
         return {}
-    busy, until = 0.0, float("-inf")
-    for a, b in sorted(spans):  # the union's length
-        if b > until:
-            busy += b - max(a, until)
-            until = b
-    return {"wall_s": busy, "span_s": max(b for _, b in spans) - min(a for a, _ in spans),
+    union: list[list[float]] = []
+    for a, b in sorted(spans):
+        if union and a <= union[-1][1]:
+            union[-1][1] = max(union[-1][1], b)
+        else:
+            union.append([a, b])
+    return {"wall_s": sum(b - a for a, b in union), "span_s": union[-1][1] - union[0][0],
             "note": "the union of its training and evaluation intervals: time spent in it, not the hours "
-                    "between sessions"}
+                    "between sessions",
+            "intervals": [[round(a, 1), round(b, 1)] for a, b in union]}
