@@ -165,7 +165,7 @@ def merge_rows(old: dict, new: dict, out: Path) -> dict:
               "evaluation": {**old.get("evaluation", {}), **new.get("evaluation", {})}}
     # the wall clock of every row kept, not of this invocation's alone: the old table's intervals, and its
     # runs' files where they are in this --out (a table written before the intervals were kept)
-    earlier = {"intervals": old.get("wall", {}).get("intervals", []) + new.get("wall", {}).get("intervals", [])}
+    earlier = old.get("wall", {}).get("intervals", []) + new.get("wall", {}).get("intervals", [])
     merged["wall"] = benchmark_wall(SimpleNamespace(out=out), set(merged["training"]) | set(merged["evaluation"]), earlier)
     return merged
 
@@ -376,14 +376,14 @@ def run_table(table: str, names: list[str], args) -> dict:
     return t
 
 
-def benchmark_wall(args, run_names: set[str], earlier: dict | None = None) -> dict:
+def benchmark_wall(args, run_names: set[str], earlier: list | tuple = ()) -> dict:
     """The benchmark's wall clock, from its files: the union of its runs' training intervals (each run's
     benchmark_wall_s.json, ending when it was written) and its evaluations' (lerobot-eval's own clock,
     ending when eval_info.json was written), so that a run reused from an earlier session, or the hours
     between two sessions, are not counted as time this table took; `span_s`: first start to last end.
     The intervals are kept (`intervals`), so that a table merged from several invocations (`earlier`: the
-    wall of the rows it keeps) counts the time of all of them, once."""
-    spans = [tuple(s) for s in (earlier or {}).get("intervals", [])]
+    intervals of the rows it keeps) counts the time of all of them, once."""
+    spans = [tuple(s) for s in earlier]
     for r in run_names:
         wall = args.out / "runs" / r / "benchmark_wall_s.json"
         if wall.exists():
