@@ -117,8 +117,11 @@ class TrackedKeypoints(gym.Wrapper):
     """`--env.keypoint_source=tracked`: the policy is told keypoints from the online tracker a robot would run
     (`forge_datasets.tracking.online.OnlineKeypoints`) on the camera image, not the simulator's. Only
     the first frame's hitting and target points come from the simulator, as an operator's annotation
-    would; the tool points come from a GrabCut mask of that frame (forge-convert-real --mask grabcut). Goes inside
-    FlatKeypoints (it writes (7, 2) keypoints)."""
+    would; the tool points come from a GrabCut mask of that frame (forge-convert-real --mask grabcut). Where
+    GrabCut finds only a speck from those two clicks (a thin tool part at 64 px), the simulator's 5 tool
+    points are given as more clicks on the tool, what an operator does for a recording (`tool_points`,
+    docs/real_data.md); `self.extra_clicks` counts those episodes. Goes inside FlatKeypoints (it writes
+    (7, 2) keypoints)."""
 
     def __init__(self, env: gym.Env):
         super().__init__(env)
@@ -127,14 +130,25 @@ class TrackedKeypoints(gym.Wrapper):
         from forge_datasets.tracking.online import OnlineKeypoints
 
         self.tracker = OnlineKeypoints()
+        self.extra_clicks = 0  # episodes whose first frame needed the tool points as clicks
 
     def _tracked(self, obs: dict, out: dict) -> dict:
         return {**obs, "keypoints": out["keypoints"], "keypoints_visible": out["keypoints_visible"]}
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         obs, info = self.env.reset(seed=seed, options=options)
-        kp = obs["keypoints"]  # the first frame's hitting and target points: the annotation
-        return self._tracked(obs, self.tracker.start(obs["pixels"]["agentview"], kp[0], kp[1])), info
+        from forge_datasets.tracking.online import ToolMaskError
+
+        kp, frame = obs["keypoints"], obs["pixels"]["agentview"]  # the first frame's hitting and target points: the annotation
+        try:
+            out = self.tracker.start(frame, kp[0], kp[1])
+        except ToolMaskError:
+            h, w = frame.shape[:2]
+            pts, vis = kp[2:], np.asarray(obs["keypoints_visible"])[2:] > 0.5
+            inside = vis & (pts[:, 0] >= 0) & (pts[:, 0] < w) & (pts[:, 1] >= 0) & (pts[:, 1] < h)
+            out = self.tracker.start(frame, kp[0], kp[1], tool_points=pts[inside])
+            self.extra_clicks += 1
+        return self._tracked(obs, out), info
 
     def step(self, action):
         obs, reward, terminated, truncated, info = self.env.step(action)

@@ -83,6 +83,41 @@ def test_tracked_keypoint_source_feeds_the_tracker_not_the_simulator():
     env.close(), exact.close()
 
 
+def test_a_first_frame_grabcut_finds_no_tool_in_gets_the_tool_points_as_clicks():
+    """scoop, setting 1, 64 px, the third seedless reset after seed 1029 (lerobot-eval's autoreset draws such
+    resets): the hitting point starts 1.4 px from the occluded target, and GrabCut from those two clicks keeps
+    a 4-pixel speck, too few for 5 tool points. The online step refuses it naming the fix; the tracked env
+    gives the simulator's tool points as the operator's extra clicks and goes on."""
+    import gymnasium as gym
+
+    from forge_datasets.tracking import MIN_MASK_PIXELS
+    from forge_datasets.tracking.online import OnlineKeypoints, ToolMaskError
+    from lerobot_policy_forge.env_config import TrackedKeypoints, make_toolhit
+
+    def fourth_reset(env):
+        env.reset(seed=1029)
+        for _ in range(2):
+            env.reset()
+        return env.reset()[0]
+
+    raw = gym.make("gym_toolhit/ToolHit-v0", tool="scoop", setting=1, observation_height=64, observation_width=64)
+    obs = fourth_reset(raw)
+    frame, kp = obs["pixels"]["agentview"], obs["keypoints"]
+    assert grabcut_mask(frame, kp[0], kp[1]).sum() < MIN_MASK_PIXELS  # the premise: this reset is the speck case
+    with pytest.raises(ToolMaskError, match="tool_points"):
+        OnlineKeypoints().start(frame, kp[0], kp[1])
+    out = OnlineKeypoints().start(frame, kp[0], kp[1], tool_points=kp[2:])
+    assert len(np.unique(out["keypoints"][2:], axis=0)) == 5
+    tracked = make_toolhit("scoop", 1, True, keypoint_source="tracked", observation_height=64, observation_width=64)
+    a = fourth_reset(tracked)
+    wrapper = tracked
+    while not isinstance(wrapper, TrackedKeypoints):
+        wrapper = wrapper.env
+    assert wrapper.extra_clicks == 1
+    np.testing.assert_array_equal(a["keypoints"][:4], kp[:2].reshape(-1))  # the annotation, unchanged
+    raw.close(), tracked.close()
+
+
 def test_the_target_search_stays_on_the_image_when_the_point_left_it():
     from forge_datasets.tracking import TargetMatcher
 

@@ -25,7 +25,11 @@ import numpy as np
 
 from lerobot_forge.spec import ENV_STATE_DIM, N_KEYPOINTS, OBS_ENV_STATE, OBS_KEYPOINTS, OBS_KEYPOINTS_VISIBLE
 
-from . import DEFAULT_TRACKER, grabcut_mask, make_tracker, tool_keypoints
+from . import DEFAULT_TRACKER, MIN_MASK_PIXELS, grabcut_mask, make_tracker, tool_keypoints
+
+
+class ToolMaskError(ValueError):
+    """The first frame's tool mask is a speck (under MIN_MASK_PIXELS): the clicks did not find the tool."""
 
 
 class OnlineKeypoints:
@@ -38,14 +42,22 @@ class OnlineKeypoints:
         self._lk = None
         self.environment_state = None
 
-    def start(self, frame0: np.ndarray, hit_px, target_px, tool_mask: np.ndarray | None = None) -> dict:
+    def start(self, frame0: np.ndarray, hit_px, target_px, tool_mask: np.ndarray | None = None,
+              tool_points=None) -> dict:
+        """tool_points (N, 2): more clicks on the tool (forge-convert-real's annotation `tool_points`), for
+        a tool GrabCut does not find from the hitting point alone; tool_mask: the mask itself. Raises
+        ToolMaskError, naming the fix, when the mask is a speck (as forge-convert-real refuses one)."""
         hit, target = np.asarray(hit_px, np.float32), np.asarray(target_px, np.float32)
         h, w = frame0.shape[:2]
         for name, p in (("hit", hit), ("target", target)):
             if p.shape != (2,) or not np.all(np.isfinite(p)) or not (0 <= p[0] < w and 0 <= p[1] < h):
                 raise ValueError(f"{name} point {p.tolist()} is not a pixel of the {w}x{h} first frame; annotate it "
                                  "on the image the policy sees (x right, y down)")
-        mask = grabcut_mask(frame0, hit, target) if tool_mask is None else tool_mask.astype(bool)
+        extra = None if tool_points is None or len(tool_points) == 0 else np.asarray(tool_points, np.float32).reshape(-1, 2)
+        mask = grabcut_mask(frame0, hit, target, extra_foreground=extra) if tool_mask is None else tool_mask.astype(bool)
+        if mask.sum() < MIN_MASK_PIXELS:
+            raise ToolMaskError(f"the first frame's tool mask has {int(mask.sum())} pixels (under {MIN_MASK_PIXELS}): "
+                                "check the hitting point, or give tool_points (more clicks on the tool) or a tool_mask")
         points = np.vstack([hit, target, tool_keypoints(mask, hit)]).astype(np.float32)
         self._lk = self.tracker.online(frame0, points, mask)
         self.environment_state = np.concatenate([hit, target]).astype(np.float32)
@@ -78,6 +90,7 @@ def _register_step():
         camera: str = "front"
         hit_px: list[float] = field(default_factory=list)
         target_px: list[float] = field(default_factory=list)
+        tool_points: list[list[float]] = field(default_factory=list)  # more clicks on the tool, if GrabCut misses it
 
         def __post_init__(self):
             self._tracker = OnlineKeypoints()
@@ -96,7 +109,7 @@ def _register_step():
             if frame.dtype != np.uint8:
                 frame = np.clip(frame * 255.0 if frame.max() <= 1.0 else frame, 0, 255).astype(np.uint8)
             if not self._started:
-                out = self._tracker.start(frame, self.hit_px, self.target_px)
+                out = self._tracker.start(frame, self.hit_px, self.target_px, tool_points=self.tool_points)
                 self._started = True
             else:
                 out = self._tracker.step(frame)
@@ -105,7 +118,8 @@ def _register_step():
                     OBS_ENV_STATE: out["environment_state"]}
 
         def get_config(self) -> dict:
-            return {"camera": self.camera, "hit_px": list(self.hit_px), "target_px": list(self.target_px)}
+            return {"camera": self.camera, "hit_px": list(self.hit_px), "target_px": list(self.target_px),
+                    "tool_points": [list(p) for p in self.tool_points]}
 
         def transform_features(self, features):
             obs = dict(features.get(PipelineFeatureType.OBSERVATION, {}))
