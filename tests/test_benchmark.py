@@ -477,6 +477,24 @@ def test_a_table_of_another_build_is_kept_beside_the_new_one(tmp_path):
     assert "97/270" not in page and "Not shown (no Table 1 of their build here): benchmark_main_forge_shift4_steps1.json" in page
 
 
+def test_a_variant_of_several_seeds_is_pooled_against_the_same_seeds():
+    """FORGE retrained on another System 2 with 3 seeds: a pooled row sums its seeds and sets them against the
+    sum of the same seeds of the table's FORGE and FM (a seed the table lacks: no pooled comparison)."""
+    from lerobot_policy_forge.benchmark.report import variant_markdown
+
+    def row(per_seed):
+        seeds = {s: {"successes": k, "n": 270, "rate": k / 270, "ci95": [0.0, 1.0]} for s, k in per_seed.items()}
+        return {"seeds": seeds}
+    budget = {"steps": 4000, "stage1_steps": 8000, "batch_size": 64, "seeds": [1000, 1001, 1002]}
+    main = {"budget": {**budget, "keypoint_shift": 8, "keypoint_steps": 1},
+            "methods": {"forge": row({"1000": 71, "1001": 82, "1002": 93}), "fm": row({"1000": 85, "1001": 77})}}
+    variant = {"budget": {**budget, "keypoint_shift": 0, "keypoint_steps": 10},
+               "methods": {"forge": row({"1000": 78, "1001": 89, "1002": 86})}}
+    pooled = next(line for line in variant_markdown(main, variant, "x.json").splitlines() if line.startswith("| all"))
+    assert "253/810" in pooled and "246/810" in pooled and pooled.endswith("| -- | -- |")  # FM lacks seed 1002
+    assert "0.353" in pooled  # one-sided p of 253/810 over 246/810
+
+
 def test_the_tables_wall_clock_counts_the_time_spent_in_it(tmp_path):
     """A run reused from an earlier session and the hours between sessions are not time the table took:
     its wall clock is the union of its training and evaluation intervals, overlaps counted once."""

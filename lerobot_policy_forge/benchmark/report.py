@@ -83,7 +83,7 @@ all train for the same `--steps` at the same `--batch-size` on the same episodes
 | `fm_affordance` | `fm` plus the tool's affordance image (side view, hitting region red, grasp green; `python -m forge_datasets.affordance`) through its own image encoder, a time-invariant condition (Appx. A) |
 | `fm_keypoints` | System 1 conditioned on pre-extracted keypoint trajectories (`--policy.variant=gt_keypoints`), with x_t and the initial points as `forge`: in training the demonstration's own future keypoints, perturbed as FORGE's plans are; in evaluation those of an MPPI demonstration planned from the same test seed, from the place along it nearest the current keypoints (`--env.oracle_keypoints=true`: a policy that lags is told the future of the state it is in, not of elapsed time) |
 | `forge_1to6`, `forge_6to1` | FORGE with System 1 on the hammer only (tested on the other 6) or on all but the book (tested on the book); the same System 2 (`stage1`) |
-| `forge_tracked` | the FORGE row's checkpoint (the main table's FORGE run, trained at the table's budget) evaluated with `--env.keypoint_source=tracked`: keypoints from the online tracker a robot runs (docs/deploy.md: `OnlineKeypoints` with the converter's default tracker), only the first frame's hitting and target points from the simulator |
+| `forge_tracked` | the FORGE row's checkpoint (the main table's FORGE run, trained at the table's budget) evaluated with `--env.keypoint_source=tracked`: keypoints from the online tracker a robot runs (docs/deploy.md: `OnlineKeypoints` with the converter's default tracker), only the first frame's hitting and target points from the simulator (and its 5 tool points as more clicks on the tool where GrabCut from those two finds only a speck) |
 
 **How `atm` departs from ATM** (Wen et al. 2023): ATM's track transformer is pretrained on
 LIBERO-90 videos with CoTracker tracks of a random grid of 32 points and conditioned on language;
@@ -193,6 +193,18 @@ def variant_markdown(main: dict, variant: dict, source: str, base: str = "Table 
             o = main["methods"].get(other, {}).get("seeds", {}).get(seed)
             cells += [fmt(o["successes"], o["n"]), f"{one_sided_p(r['successes'], r['n'], o['successes'], o['n']):.3f}"] \
                 if o else ["--", "--"]
+        lines.append("| " + " | ".join(cells) + " |")
+    seeds_of = v.get("seeds", {})
+    if len(seeds_of) > 1:  # the seeds pooled, against the same seeds of the other rows (where all are there)
+        k, n = sum(r["successes"] for r in seeds_of.values()), sum(r["n"] for r in seeds_of.values())
+        cells = ["all (pooled)", fmt(k, n)]
+        for other in ("forge", "fm"):
+            o = [main["methods"].get(other, {}).get("seeds", {}).get(seed) for seed in seeds_of]
+            if all(o):
+                ok, on = sum(x["successes"] for x in o), sum(x["n"] for x in o)
+                cells += [fmt(ok, on), f"{one_sided_p(k, n, ok, on):.3f}"]
+            else:
+                cells += ["--", "--"]
         lines.append("| " + " | ".join(cells) + " |")
     curve = v.get("curve", {})
     if curve.get("points"):
