@@ -120,8 +120,9 @@ class TrackedKeypoints(gym.Wrapper):
     would; the tool points come from a GrabCut mask of that frame (forge-convert-real --mask grabcut). Where
     GrabCut finds only a speck from those two clicks (a thin tool part at 64 px), the simulator's 5 tool
     points are given as more clicks on the tool, what an operator does for a recording (`tool_points`,
-    docs/real_data.md); `self.extra_clicks` counts those episodes. Goes inside FlatKeypoints (it writes
-    (7, 2) keypoints)."""
+    docs/real_data.md), and where even then it keeps a speck, the simulator's tool mask (a recording's
+    annotation mask file); `self.extra_clicks` and `self.given_masks` count those episodes. Goes inside
+    FlatKeypoints (it writes (7, 2) keypoints)."""
 
     def __init__(self, env: gym.Env):
         super().__init__(env)
@@ -131,6 +132,7 @@ class TrackedKeypoints(gym.Wrapper):
 
         self.tracker = OnlineKeypoints()
         self.extra_clicks = 0  # episodes whose first frame needed the tool points as clicks
+        self.given_masks = 0  # ... and those where even then GrabCut kept a speck: the simulator's tool mask
 
     def _tracked(self, obs: dict, out: dict) -> dict:
         return {**obs, "keypoints": out["keypoints"], "keypoints_visible": out["keypoints_visible"]}
@@ -146,8 +148,12 @@ class TrackedKeypoints(gym.Wrapper):
             h, w = frame.shape[:2]
             pts, vis = kp[2:], np.asarray(obs["keypoints_visible"])[2:] > 0.5
             inside = vis & (pts[:, 0] >= 0) & (pts[:, 0] < w) & (pts[:, 1] >= 0) & (pts[:, 1] < h)
-            out = self.tracker.start(frame, kp[0], kp[1], tool_points=pts[inside])
-            self.extra_clicks += 1
+            try:
+                out = self.tracker.start(frame, kp[0], kp[1], tool_points=pts[inside])
+                self.extra_clicks += 1
+            except ToolMaskError:  # GrabCut keeps the hitting point's speck even so: the operator's mask file
+                out = self.tracker.start(frame, kp[0], kp[1], tool_mask=self.env.unwrapped.tool_mask())
+                self.given_masks += 1
         return self._tracked(obs, out), info
 
     def step(self, action):

@@ -118,6 +118,29 @@ def test_a_first_frame_grabcut_finds_no_tool_in_gets_the_tool_points_as_clicks()
     raw.close(), tracked.close()
 
 
+def test_where_grabcut_keeps_a_speck_even_with_the_clicks_the_tracked_env_gives_the_tool_mask(monkeypatch):
+    """GrabCut made to find nothing but the hitting point: the tracked env's last resort is the simulator's own
+    tool mask (a recording's annotation mask file), and the 5 tool points lie on it."""
+    import forge_datasets.tracking.online as online
+    from lerobot_policy_forge.env_config import TrackedKeypoints, make_toolhit
+
+    def speck(image, hit_px, target_px, **_):
+        m = np.zeros(image.shape[:2], bool)
+        m[int(hit_px[1]), int(hit_px[0])] = True
+        return m
+    monkeypatch.setattr(online, "grabcut_mask", speck)
+    env = make_toolhit("scoop", 1, True, keypoint_source="tracked", observation_height=64, observation_width=64)
+    obs, _ = env.reset(seed=4)
+    wrapper = env
+    while not isinstance(wrapper, TrackedKeypoints):
+        wrapper = wrapper.env
+    assert (wrapper.extra_clicks, wrapper.given_masks) == (0, 1)
+    mask = env.unwrapped.tool_mask()
+    tool = obs["keypoints"].reshape(-1, 2)[2:]
+    assert all(mask[int(y), int(x)] for x, y in tool)
+    env.close()
+
+
 def test_the_target_search_stays_on_the_image_when_the_point_left_it():
     from forge_datasets.tracking import TargetMatcher
 
