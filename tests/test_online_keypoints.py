@@ -92,7 +92,7 @@ def test_a_first_frame_grabcut_finds_no_tool_in_gets_the_tool_points_as_clicks()
 
     from forge_datasets.tracking import MIN_MASK_PIXELS
     from forge_datasets.tracking.online import OnlineKeypoints, ToolMaskError
-    from lerobot_policy_forge.env_config import TrackedKeypoints, make_toolhit
+    from lerobot_policy_forge.env_config import make_toolhit
 
     def fourth_reset(env):
         env.reset(seed=1029)
@@ -110,10 +110,7 @@ def test_a_first_frame_grabcut_finds_no_tool_in_gets_the_tool_points_as_clicks()
     assert len(np.unique(out["keypoints"][2:], axis=0)) == 5
     tracked = make_toolhit("scoop", 1, True, keypoint_source="tracked", observation_height=64, observation_width=64)
     a = fourth_reset(tracked)
-    wrapper = tracked
-    while not isinstance(wrapper, TrackedKeypoints):
-        wrapper = wrapper.env
-    assert wrapper.extra_clicks == 1
+    assert tracked.get_wrapper_attr("extra_clicks") == 1
     np.testing.assert_array_equal(a["keypoints"][:4], kp[:2].reshape(-1))  # the annotation, unchanged
     raw.close(), tracked.close()
 
@@ -122,7 +119,7 @@ def test_where_grabcut_keeps_a_speck_even_with_the_clicks_the_tracked_env_gives_
     """GrabCut made to find nothing but the hitting point: the tracked env's last resort is the simulator's own
     tool mask (a recording's annotation mask file), and the 5 tool points lie on it."""
     import forge_datasets.tracking.online as online
-    from lerobot_policy_forge.env_config import TrackedKeypoints, make_toolhit
+    from lerobot_policy_forge.env_config import make_toolhit
 
     def speck(image, hit_px, target_px, **_):
         m = np.zeros(image.shape[:2], bool)
@@ -131,10 +128,7 @@ def test_where_grabcut_keeps_a_speck_even_with_the_clicks_the_tracked_env_gives_
     monkeypatch.setattr(online, "grabcut_mask", speck)
     env = make_toolhit("scoop", 1, True, keypoint_source="tracked", observation_height=64, observation_width=64)
     obs, _ = env.reset(seed=4)
-    wrapper = env
-    while not isinstance(wrapper, TrackedKeypoints):
-        wrapper = wrapper.env
-    assert (wrapper.extra_clicks, wrapper.given_masks) == (0, 1)
+    assert (env.get_wrapper_attr("extra_clicks"), env.get_wrapper_attr("given_masks")) == (0, 1)
     mask = env.unwrapped.tool_mask()
     tool = obs["keypoints"].reshape(-1, 2)[2:]
     assert all(mask[int(y), int(x)] for x, y in tool)
