@@ -242,7 +242,9 @@ def test_bad_flags_are_one_line_errors(tmp_path):
                            (["--seeds", "1,1"], "give distinct integers"),
                            (["--seeds", "a"], "comma list of integers"),
                            (["--curve", "1.5"], "fractions of --steps in (0, 1)"),
-                           (["--keypoint-steps", "0"], "--keypoint-steps 0: integration steps >= 1")]:
+                           (["--keypoint-steps", "0"], "--keypoint-steps 0: integration steps >= 1"),
+                           (["--validate-episodes", "-1"], "--validate-episodes -1: rollouts per training tool"),
+                           (["--validate-episodes", "5", "--curve", ""], "chooses among the --curve checkpoints")]:
         proc = subprocess.run([str(BIN / "forge-benchmark"), "--dataset", str(tmp_path), "--out", str(tmp_path / "o"),
                                *extra], capture_output=True, text=True, timeout=120)
         assert proc.returncode != 0 and message in proc.stderr.strip().splitlines()[-1], proc.stderr
@@ -528,3 +530,76 @@ def test_the_tables_wall_clock_counts_the_time_spent_in_it(tmp_path):
     assert new["wall"]["wall_s"] == pytest.approx(50)
     merged = merge_rows(old, new, tmp_path)["wall"]
     assert merged["wall_s"] == pytest.approx(30 + 100 + 60 + 40 + 50) and merged["span_s"] == pytest.approx(25_050)
+
+
+def test_a_checkpoint_is_chosen_on_validation_rollouts_later_on_ties(tmp_path):
+    """--validate-episodes: the checkpoint with the most validation successes, the later on a tie, and the row's
+    chosen rates are the test cells at it, seed by seed and pooled; H1 is judged again on them."""
+    from types import SimpleNamespace
+
+    from lerobot_policy_forge.benchmark.report import chosen_markdown
+    from lerobot_policy_forge.benchmark.results import hypotheses
+    from lerobot_policy_forge.benchmark.runner import choose_checkpoint, chosen_row
+
+    def c(k, n=12, tool="hammer"):
+        return [{"tool": tool, "setting": 1, "n": n, "successes": k}]
+    assert choose_checkpoint({1000: c(7), 2000: c(5), 4000: c(6)}) == 1000
+    assert choose_checkpoint({1000: c(6), 2000: c(5), 4000: c(6)}) == 4000  # a tie: the later
+    assert choose_checkpoint({1000: c(2), 2000: c(9), 4000: c(3)}) == 2000
+    args = SimpleNamespace(seeds=[7, 8], validate_episodes=4, validate_seed=2000, eval_settings=[1])
+    val = {7: {1000: c(7), 4000: c(6)}, 8: {1000: c(1), 4000: c(6)}}
+    chosen = {7: (1000, c(20, 30, "book")), 8: (4000, c(10, 30, "book"))}
+    row = chosen_row(val, chosen, ["hammer"], args)
+    assert row["steps"] == {"7": 1000, "8": 4000} and row["overall"]["successes"] == 30 and row["overall"]["n"] == 60
+    assert row["seeds"]["7"]["successes"] == 20 and row["validation"]["points"]["8"][0]["successes"] == 1
+    last = {"overall": {"successes": 15, "n": 60}, "per_tool": {"book": {"successes": 15, "n": 60}},
+            "seeds": {"7": {"successes": 5, "n": 30}, "8": {"successes": 10, "n": 30}}}
+    fm = {**last, "chosen": {**row, "overall": {"successes": 12, "n": 60}, "per_tool": {"book": {"successes": 12, "n": 60}}}}
+    forge = {**last, "chosen": row}
+    h = hypotheses("main", {"forge": forge, "fm": fm})
+    assert h["H1_chosen"]["tests"]["forge>fm"]["a"].startswith("30/60") and h["H1_chosen"]["verdict"] == "held against FM"
+    assert h["H1"]["verdict"] == "not held against FM"  # the last checkpoints: level
+    t = {"table": "main", "budget": {"seeds": [7, 8], "steps": 4000, "curve_steps": [1000, 4000]},
+         "episodes_per_setting": 30, "eval_seed": 1000, "methods": {"forge": forge, "fm": fm}, "hypotheses": h}
+    table1 = {"methods": {"forge": {"seeds": {"7": {"successes": 5, "n": 30}, "8": {"successes": 11, "n": 30}}}}}
+    page = chosen_markdown(t, "x.json", table1)
+    assert "| FORGE | 7 | 1000: 7/12, 4000: 6/12 | 1000 | 20/30" in page and "(= Table 1's)" in page
+    assert "(Table 1's: 11/30)" in page and "**H1 at the chosen checkpoints**: **held against FM**" in page
+    # a run with checkpoint choice on a build without a Table 1 here reads on its own, its build named
+    from lerobot_policy_forge.benchmark.report import other_builds_markdown
+
+    t["dataset"] = {"sha256": "b" * 64, "repo_id": "local/toolhit64", "episodes": 210, "frames": 11520,
+                    "built_with": {"mujoco": "4.2.0", "machine": "x86_64", "cpu": {"model name": "AMD EPYC"}}}
+    (tmp_path / "benchmark_main_chosen.json").write_text(json.dumps(t))
+    alone = other_builds_markdown({"dataset": {"sha256": "a" * 64}, "methods": {}}, tmp_path)
+    assert "Checkpoints chosen on the training tools (benchmarks/results/benchmark_main_chosen.json, build `bbbbbbbb`" in alone
+    assert "built with MuJoCo 4.2.0 on AMD EPYC" in alone and "Not shown" not in alone and "Table 1's" not in alone
+
+
+@pytest.mark.slow
+def test_validation_rollouts_choose_the_checkpoint_that_is_tested(two_tools, tmp_path):
+    proc = bench(two_tools, tmp_path, "--table", "main", "--methods", "fm", "--steps", "4", "--curve", "0.5",
+                 "--curve-episodes", "1", "--validate-episodes", "1", "--validate-seed", "3000")
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    work = tmp_path / "work"
+    from lerobot_forge.spec import SEEN_TOOLS, UNSEEN_TOOLS
+
+    for step in ("@2", ""):  # the training tools at every curve checkpoint, from --validate-seed
+        for tool in SEEN_TOOLS:
+            log = (work / "logs" / f"eval_fm{step}_val_{tool}.log").read_text()
+            assert "--seed=3000" in log and f"--env.tools=[{tool}]" in log and "--eval.n_episodes=1" in log
+    assert not list((work / "eval").glob("*_val/scoop"))  # the test tools never validate
+    t = json.loads((tmp_path / "results" / "benchmark_main.json").read_text())
+    fm = t["methods"]["fm"]
+    ch = fm["chosen"]
+    points = {p["step"]: p["successes"] for p in ch["validation"]["points"]["1000"]}
+    assert set(points) == {2, 4} and ch["validation"]["tools"] == list(SEEN_TOOLS)
+    best = max(points, key=lambda s: (points[s], s))
+    assert ch["steps"] == {"1000": best}
+    if best == 4:  # the last checkpoint: its test rollouts are the row's
+        assert ch["overall"] == fm["overall"]
+    else:
+        for tool in UNSEEN_TOOLS:
+            assert "--seed=1000" in (work / "logs" / f"eval_fm@2_chosen_{tool}.log").read_text()
+    assert ch["overall"]["n"] == 3 and t["budget"]["validate_episodes"] == 1
+    assert "Checkpoints chosen on the training tools" in (tmp_path / "benchmark.md").read_text()

@@ -26,6 +26,10 @@ OUT/figures/ (--results-dir, --docs, --figure); training and evaluation logs: OU
 Training seeds and learning curves: --seeds trains every action policy once per seed (pooled and
 per-seed rates); the first seed's checkpoints at the --curve fractions of --steps are evaluated too
 (--curve-episodes rollouts each), and each method gets a verdict, converged or still rising.
+Checkpoint choice (--validate-episodes N): every seed's curve checkpoints and its last are also rolled
+out N times per setting on the tools the run was trained on, from --validate-seed (new scenes; the test
+tools are never looked at), and each row is tested, as the last checkpoint is, at the checkpoint that
+succeeded most there: the row's `chosen` rates beside its last-checkpoint ones.
 
 The paper's budget, for a machine with a GPU: --preset paper (ResNet18, width 512; 240k steps of
 System 2, 120k of each action policy), e.g.
@@ -100,6 +104,12 @@ def parse_args(argv=None):
                    help="learning curve: the fractions of --steps whose checkpoints are evaluated besides the last "
                         "(first seed; --curve-episodes each); '' for none")
     p.add_argument("--curve-episodes", type=int, default=10, help="rollouts per tool x setting at curve checkpoints")
+    p.add_argument("--validate-episodes", type=int, default=0,
+                   help="checkpoint choice: every seed's curve checkpoints (and its last) rolled out N times per "
+                        "training tool x setting (the seen tools for Tab. 1 and 2, never the test tools) from "
+                        "--validate-seed; each row is also tested at its best one ('chosen'); 0: off")
+    p.add_argument("--validate-seed", type=int, default=2000,
+                   help="lerobot-eval --seed of the validation rollouts (the test's is --eval-seed; the builder's >= 100000)")
     p.add_argument("--eval-jobs", type=int, default=2, help="lerobot-eval processes at once")
     p.add_argument("--eval-seed", type=int, default=1000, help="lerobot-eval --seed (builder seeds are >= 100000)")
     p.add_argument("--eval-batch", type=int, default=10, help="lerobot-eval --eval.batch_size")
@@ -151,6 +161,10 @@ def parse_args(argv=None):
                  "planner_stride", "planner_samples", "curve_episodes", "eval_jobs"):
         if getattr(args, name) < 1:
             p.error(f"--{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")
+    if args.validate_episodes < 0:
+        p.error(f"--validate-episodes {args.validate_episodes}: rollouts per training tool x setting >= 1 (0: off)")
+    if args.validate_episodes and not args.curve:
+        p.error("--validate-episodes chooses among the --curve checkpoints: give --curve fractions (e.g. 0.25,0.5)")
     if args.num_workers < 0:
         p.error(f"--num-workers must be >= 0, got {args.num_workers}")
     if args.table == "planner" and args.planner_dataset is None:

@@ -65,7 +65,9 @@ names the System 2 it had; a table of another build is kept as `benchmark_TABLE_
 planner table), `--keypoint-history`, `--keypoint-shift` and `--keypoint-steps` (System 2's history
 input, training augmentation, default 8 px, and sampling steps, default the policy's 1; docs/policy.md), `--batch-size`, `--eval-seed` (1000; the builder's seeds are >= 100000, so
 evaluation never replays a training episode), `--eval-jobs` (lerobot-eval processes at once, 2),
-`--device`.
+`--validate-episodes N` (checkpoint choice: every seed's curve checkpoints and its last also rolled out N
+times per setting on new scenes of the tools it trained on, from `--validate-seed` 2000, and the row tested,
+as the last is, at the best of them: its `chosen` rates; the test tools are never looked at), `--device`.
 
 ## The methods
 
@@ -213,6 +215,58 @@ def variant_markdown(main: dict, variant: dict, source: str, base: str = "Table 
     return "\n".join(lines) + "\n"
 
 
+def dataset_line(t: dict) -> str:
+    """A table's training build in one sentence: repo id, size, content hash and, where the build recorded
+    it, the MuJoCo release and CPU it was made with."""
+    d = t["dataset"]
+    w = d.get("built_with")
+    return (f"Dataset: `{d['repo_id']}`, {d['episodes']} MPPI demonstrations, {d['frames']} frames, content hash "
+            f"{build_hash(t)}" + (f", built with MuJoCo {w['mujoco']} on {w['cpu'].get('model name', w['machine'])}"
+                                   if w else "") + ".\n")
+
+
+def chosen_markdown(t: dict, source: str, main: dict | None = None) -> str:
+    """The rows of a table run with --validate-episodes, each at the checkpoint its validation rollouts (new
+    scenes of its training tools) chose and at its last, seed by seed; `main`: Table 1 of the same build,
+    whose last-checkpoint rows of the same seeds these should equal (the benchmark is deterministic on one
+    machine: a mismatch says so)."""
+    rows = {n: m for n, m in t["methods"].items() if "chosen" in m}
+    if not rows:
+        return ""
+    any_row = next(iter(rows.values()))["chosen"]
+    v, b = any_row["validation"], t["budget"]
+    lines = [f"### Checkpoints chosen on the training tools ({source})\n",
+             f"`forge-benchmark --table {t['table']} --methods {','.join(rows)} --seeds {','.join(map(str, b['seeds']))} "
+             f"--steps {b['steps']} --validate-episodes {v['episodes_per_setting']}`: every seed's run rolled out at "
+             f"its checkpoints {', '.join(map(str, b['curve_steps']))} on new scenes of the tools it was trained on "
+             f"({', '.join(v['tools'])}; {v['episodes_per_setting']} rollouts per tool x setting from seed {v['seed']}; "
+             "the test tools never looked at), then tested on the unseen tools, as its last checkpoint is "
+             f"({t['episodes_per_setting']} rollouts per tool x setting from seed {t['eval_seed']}), at the checkpoint "
+             "that succeeded most there (ties: the later). Early stopping on validation rollouts, the choice a "
+             "reviewer accepts; choosing on the test tools' curve would not be.\n",
+             *([dataset_line(t)] if main is None and t.get("dataset") and source != "this table" else []),
+             "| method | seed | validation success per checkpoint | chosen | unseen tools, chosen checkpoint | unseen tools, last checkpoint |",
+             "|---|---|---|---|---|---|"]
+    for n, m in rows.items():
+        c = m["chosen"]
+        for seed, pts in c["validation"]["points"].items():
+            last = m["seeds"][seed]
+            same = main["methods"].get(n, {}).get("seeds", {}).get(seed) if main else None
+            note = "" if same is None else (" (= Table 1's)" if (same["successes"], same["n"]) == (last["successes"], last["n"])
+                                            else f" (Table 1's: {same['successes']}/{same['n']})")
+            lines.append(f"| {LABELS.get(n, n)} | {seed} | " + ", ".join(f"{p['step']}: {p['successes']}/{p['n']}" for p in pts)
+                         + f" | {c['steps'][seed]} | {fmt(c['seeds'][seed]['successes'], c['seeds'][seed]['n'])} | "
+                         + fmt(last["successes"], last["n"]) + note + " |")
+        if len(c["seeds"]) > 1:
+            lines.append(f"| {LABELS.get(n, n)} | pooled | | | {fmt(c['overall']['successes'], c['overall']['n'])} | "
+                         f"{fmt(m['overall']['successes'], m['overall']['n'])} |")
+    h = t.get("hypotheses", {}).get("H1_chosen")
+    if h:
+        tests = "; ".join(f"{k}: {x['a']} vs {x['b']} (p = {x['p_a_gt_b']:.3f})" for k, x in h["tests"].items())
+        lines.append(f"\n**H1 at the chosen checkpoints**: **{h['verdict']}**. {tests}.")
+    return "\n".join(lines) + "\n"
+
+
 def system2_label(s2: dict) -> str:
     """A row's System 2: how it was trained (history input, shift augmentation, steps) and sampled."""
     history = "" if s2.get("keypoint_history", "absolute") == "absolute" else f"{s2['keypoint_history']} history, "
@@ -258,8 +312,10 @@ def other_builds_markdown(main: dict, results_dir: Path) -> str:
     variants = {f: json.loads(f.read_text()) for f in files if f not in builds}
 
     def variants_of(table: dict, base: str) -> list[str]:
-        return [variant_markdown(table, v, f"benchmarks/results/{f.name}", base) for f, v in variants.items()
-                if build_hash(v) == build_hash(table)]
+        return [(chosen_markdown(v, f"benchmarks/results/{f.name}", table)
+                 if any("chosen" in m for m in v["methods"].values())
+                 else variant_markdown(table, v, f"benchmarks/results/{f.name}", base))
+                for f, v in variants.items() if build_hash(v) == build_hash(table)]
 
     parts = variants_of(main, "Table 1")
     for f, t in builds.items():
@@ -274,7 +330,13 @@ def other_builds_markdown(main: dict, results_dir: Path) -> str:
         parts += hypotheses_markdown(t)
         parts.append("")
         parts += variants_of(t, f"build {build_hash(t).strip('`')}")
-    lost = [f.name for f, v in variants.items() if build_hash(v) not in {build_hash(x) for x in [main, *builds.values()]}]
+    known = {build_hash(x) for x in [main, *builds.values()]}
+    # a table run with checkpoint choice holds its own last-checkpoint rows: it reads on its own, whatever its build
+    alone = {f: v for f, v in variants.items() if build_hash(v) not in known and any("chosen" in m for m in v["methods"].values())}
+    for f, v in alone.items():
+        parts.append(chosen_markdown(v, f"benchmarks/results/{f.name}, build {build_hash(v) or 'not recorded'}: no "
+                                        "Table 1 of that build here, its rows are compared with each other only"))
+    lost = [f.name for f, v in variants.items() if build_hash(v) not in known and f not in alone]
     if lost:
         parts.append(f"Not shown (no Table 1 of their build here): {', '.join(lost)}.\n")
     return "\n".join(parts)
@@ -440,6 +502,7 @@ def write_report(results_dir: Path, docs: Path, figure: Path) -> None:
                             f"({t['wall']['note']}" + (f"; first start to last end {t['wall']['span_s'] / 60:.0f} min"
                                                        if "span_s" in t["wall"] else "") + ")." if t.get("wall") else "")
                          + "\n")
+        parts.append(chosen_markdown(t, "this table"))
         if name == "main":
             parts.append(other_builds_markdown(t, results_dir))
         session = Path(results_dir) / "one_session.json"

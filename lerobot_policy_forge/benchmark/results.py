@@ -74,6 +74,15 @@ def hypotheses(table: str, m: dict) -> dict:
         out["H1"] = {"claim": "functional generalization needs an intermediate representation: FORGE beats the "
                               "end-to-end FM and DP on unseen tools" + ("" if have("dp") else " (DP not run yet: FM only)"),
                      "tests": tests, "verdict": verdict(list(tests.values())) + ("" if have("dp") else " against FM")}
+    if table == "main" and have("forge", "fm") and all("chosen" in m[x] for x in ("forge", "fm")):
+        # H1 again, every row at the checkpoint its own validation rollouts (training tools) chose
+        tests = {f"forge>{b}": compare(m["forge"]["chosen"], m[b]["chosen"]) for b in ("fm", "dp")
+                 if have(b) and "chosen" in m[b]}
+        out["H1_chosen"] = {"claim": "H1 with each row tested at the checkpoint chosen on new rollouts of its "
+                                     "training tools (--validate-episodes), not at its last"
+                                     + ("" if "forge>dp" in tests else " (FM only: DP not validated)"),
+                            "tests": tests, "verdict": verdict(list(tests.values())) + ("" if "forge>dp" in tests
+                                                                                        else " against FM")}
     for tab, key, a, b, name, claim in ONE_TEST_CLAIMS:
         if table == tab and have(a, b):
             t = compare(m[a], m[b])

@@ -17,6 +17,7 @@ from lerobot_forge.spec import CONFIG_VERSION, OBS_ENV_STATE, OBS_IMAGE, OBS_KEY
 
 from .results import cells, hypotheses, summarise
 from .spec import DIVERSITY_SPLITS, EVAL_TAGS, PAPER, BenchmarkError, Method, Run, methods, runs, seeded, seeded_name
+from .stats import rate
 
 BIN = Path(sys.executable).parent
 
@@ -245,15 +246,30 @@ def train(run: Run, args) -> None:
 # ---------------------------------------------------------------------- evaluation
 
 
-def eval_dir(method: Method, tool: str, args, run: str | None = None, step: int | None = None) -> Path:
+def eval_dir(method: Method, tool: str, args, run: str | None = None, step: int | None = None,
+             kind: str = "test") -> Path:
+    """OUT/eval/TAG/TOOL: TAG is the run, its env flags and the checkpoint (`@STEP`; none: the last); a
+    validation rollout set (kind "val": the run's training tools, --validate-seed) adds `_val`, the test
+    rollouts at a checkpoint chosen on them (kind "chosen": --episodes-per-setting, --eval-seed) `_chosen`."""
     tag = (run or method.run) + "".join(EVAL_TAGS[f] for f in method.env_flags) + (f"@{step}" if step else "")
-    return args.out / "eval" / tag / tool
+    return args.out / "eval" / (tag + {"test": "", "val": "_val", "chosen": "_chosen"}[kind]) / tool
+
+
+def validation_tools(run: Run) -> list[str]:
+    """Where a run's checkpoint is chosen: new rollouts of the tools its actions were trained on (never the
+    tools it is tested on)."""
+    from lerobot_forge.spec import SEEN_TOOLS, TOOLS
+
+    if run.data == "seen":
+        return list(SEEN_TOOLS)
+    return list(DIVERSITY_SPLITS.get(run.data, TOOLS))
 
 
 def evaluate(method: Method, tool: str, args, run: str | None = None, step: int | None = None,
-             episodes: int | None = None) -> Path:
-    """lerobot-eval of run `run` (default: the method's) at checkpoint `step` (default: its last) on `tool`."""
-    out = eval_dir(method, tool, args, run, step)
+             episodes: int | None = None, kind: str = "test") -> Path:
+    """lerobot-eval of run `run` (default: the method's) at checkpoint `step` (default: its last) on `tool`;
+    kind "val" rolls out from --validate-seed (checkpoint choice), the others from --eval-seed."""
+    out = eval_dir(method, tool, args, run, step, kind)
     info = out / "eval_info.json"
     if info.exists():
         return info
@@ -263,6 +279,7 @@ def evaluate(method: Method, tool: str, args, run: str | None = None, step: int 
     model = args.out / "runs" / (run or method.run) / "checkpoints" / checkpoint / "pretrained_model"
     log = args.out / "logs" / f"eval_{out.parent.name}_{tool}.log"
     n = episodes or args.episodes_per_setting
+    seed = args.validate_seed if kind == "val" else args.eval_seed
     shape = json.loads((model / "config.json").read_text())["input_features"][OBS_IMAGE]["shape"]
     # as trained; the videos lerobot-eval writes at the same size (rendering them at 256 px was a third of a rollout)
     size = [f"--env.observation_height={shape[1]}", f"--env.observation_width={shape[2]}",
@@ -271,7 +288,7 @@ def evaluate(method: Method, tool: str, args, run: str | None = None, step: int 
            *size,
            f"--env.tools=[{tool}]", f"--env.settings=[{','.join(map(str, args.eval_settings))}]", *method.env_flags,
            f"--eval.n_episodes={n}", f"--eval.batch_size={min(args.eval_batch, n)}", "--eval.use_async_envs=false",
-           f"--seed={args.eval_seed}", f"--output_dir={out}"]
+           f"--seed={seed}", f"--output_dir={out}"]
     t = time.time()
     with open(log, "w") as f:
         f.write(f"$ {' '.join(cmd)}\n")
@@ -287,6 +304,7 @@ def budget(args) -> dict:
     return {"steps": args.steps, "stage1_steps": args.stage1_steps, "batch_size": args.batch_size,
             "seeds": args.seeds, "curve_steps": curve_steps(args.steps, args), "curve_episodes": args.curve_episodes,
             "trainer": args.trainer, "eval_jobs": args.eval_jobs, "keypoint_history": args.keypoint_history,
+            "validate_episodes": args.validate_episodes, "validate_seed": args.validate_seed,
             "keypoint_shift": args.keypoint_shift, "keypoint_steps": args.keypoint_steps,
             "note": "every action policy trains --steps at --batch-size; FORGE's and ATM-style's System 2 "
                     "(stage 1) --stage1-steps on the action-free data besides"}
@@ -316,6 +334,28 @@ def build_table(table: str, names: list[str], args, evaluated: dict[str, dict]) 
             "methods": ms, "missing": [n for n in names if n not in ms], "paper": PAPER[table],
             "hypotheses": hypotheses(table, ms), "training": speed}
 
+def choose_checkpoint(points: dict[int, list[dict]]) -> int:
+    """The step whose validation rollouts succeeded most (points: step -> cells, all of one size); ties go
+    to the later checkpoint, so that a run is stopped early only where its own validation says so."""
+    return max(points, key=lambda s: (sum(c["successes"] for c in points[s]), s))
+
+
+def chosen_row(val: dict[int, dict[int, list]], chosen: dict[int, tuple[int, list]], tools: list[str], args) -> dict:
+    """A row's rates at the checkpoint chosen on its validation rollouts, seed by seed and pooled, with the
+    validation curve behind each choice."""
+    pooled = [c for seed in args.seeds for c in chosen[seed][1]]
+    return {**summarise(pooled),
+            "seeds": {str(seed): summarise(chosen[seed][1])["overall"] for seed in args.seeds},
+            "steps": {str(seed): chosen[seed][0] for seed in args.seeds},
+            "validation": {"tools": tools, "episodes_per_setting": args.validate_episodes, "seed": args.validate_seed,
+                           "settings": args.eval_settings,
+                           "points": {str(seed): [{"step": step, **rate(sum(c["successes"] for c in cs),
+                                                                      sum(c["n"] for c in cs))}
+                                                  for step, cs in sorted(val[seed].items())] for seed in args.seeds}},
+            "rule": "the checkpoint (of the curve's) with the most successes on new rollouts of the run's training "
+                    "tools (ties: the later), then tested as the last is"}
+
+
 def run_table(table: str, names: list[str], args) -> dict:
     """Train and evaluate what `table` needs (resumable), one seed after the other (each seed's runs, then
     their evaluations, --eval-jobs at a time), so that a session cut short leaves whole seeds; returns the table."""
@@ -327,7 +367,22 @@ def run_table(table: str, names: list[str], args) -> dict:
           f"{args.stage1_steps}), seeds {','.join(map(str, args.seeds))}, trainer {args.trainer}", flush=True)
     cells_of: dict[str, dict[int, list]] = {n: {} for n in names}
     curves: dict[str, dict[int, list]] = {n: {} for n in names}
+    val: dict[str, dict[int, dict[int, list]]] = {n: {} for n in names}  # method -> seed -> step -> cells
+    chosen: dict[str, dict[int, tuple[int, list]]] = {n: {} for n in names}  # method -> seed -> (step, test cells)
     evaluation: dict[str, dict] = {}  # run -> lerobot-eval's own seconds, rollouts
+
+    def run_jobs(jobs: list[tuple]) -> list[Path]:
+        """jobs: (method, tool, run, step, episodes, kind), --eval-jobs at a time; their clock counted."""
+        with ThreadPoolExecutor(args.eval_jobs) as pool:
+            done = list(pool.map(lambda j: evaluate(all_methods[j[0]], j[1], args, *j[2:]), jobs))
+        for (_, _, run, *_), info in zip(jobs, done):
+            e = evaluation.setdefault(run, {"eval_s": 0.0, "rollouts": 0, "lerobot_eval_calls": 0})
+            overall = json.loads(info.read_text())["overall"]
+            e["eval_s"] += overall.get("eval_s", 0.0)
+            e["rollouts"] += overall["n_episodes"]
+            e["lerobot_eval_calls"] += 1
+        return done
+
     for seed in args.seeds:
         needed: list[Run] = []
         for n in names:
@@ -337,39 +392,49 @@ def run_table(table: str, names: list[str], args) -> dict:
                     needed.append(dep)
         for r in needed:
             train(r, args)
-        jobs = []  # (method, tool, run, step, episodes)
+        jobs = []  # (method, tool, run, step, episodes, kind)
         for n in names:
             m = all_methods[n]
-            run = seeded(all_runs[m.run], seed, args).name
-            jobs += [(n, tool, run, None, None) for tool in m.tools]
+            run = seeded(all_runs[m.run], seed, args)
+            jobs += [(n, tool, run.name, None, None, "test") for tool in m.tools]
             if seed == args.seeds[0]:  # the learning curve: the first seed's earlier checkpoints
                 for step in curve_steps(args.steps, args)[:-1]:
-                    jobs += [(n, tool, run, step, args.curve_episodes) for tool in m.tools]
-        with ThreadPoolExecutor(args.eval_jobs) as pool:
-            done = list(pool.map(lambda j: evaluate(all_methods[j[0]], j[1], args, j[2], j[3], j[4]), jobs))
-        for (n, tool, run, step, _), info in zip(jobs, done):
-            e = evaluation.setdefault(run, {"eval_s": 0.0, "rollouts": 0, "lerobot_eval_calls": 0})
-            overall = json.loads(info.read_text())["overall"]
-            e["eval_s"] += overall.get("eval_s", 0.0)
-            e["rollouts"] += overall["n_episodes"]
-            e["lerobot_eval_calls"] += 1
+                    jobs += [(n, tool, run.name, step, args.curve_episodes, "test") for tool in m.tools]
+            if args.validate_episodes:  # every seed's curve checkpoints on new rollouts of its training tools
+                for step in curve_steps(args.steps, args):
+                    jobs += [(n, tool, run.name, None if step == args.steps else step, args.validate_episodes, "val")
+                             for tool in validation_tools(run)]
+        for (n, tool, run, step, _, kind), info in zip(jobs, run_jobs(jobs)):
+            if kind == "val":
+                val[n].setdefault(seed, {}).setdefault(step or args.steps, []).extend(cells(info, tool))
+                continue
             if step is None:
                 cells_of[n].setdefault(seed, []).extend(cells(info, tool))
             if seed == args.seeds[0]:
                 curves[n].setdefault(step or args.steps, []).extend(cells(info, tool))
+        if args.validate_episodes:  # the test rollouts at each run's chosen checkpoint, where it is not the last
+            picks = {n: choose_checkpoint(val[n][seed]) for n in names}
+            jobs = [(n, tool, seeded(all_runs[all_methods[n].run], seed, args).name, picks[n], None, "chosen")
+                    for n in names if picks[n] != args.steps for tool in all_methods[n].tools]
+            for n in names:
+                chosen[n][seed] = (picks[n], [] if picks[n] != args.steps else list(cells_of[n][seed]))
+            for (n, tool, *_), info in zip(jobs, run_jobs(jobs)):
+                chosen[n][seed][1].extend(cells(info, tool))
     evaluated = {}
     for n in names:
         pooled = [c for seed in args.seeds for c in cells_of[n][seed]]
         evaluated[n] = summarise(pooled)
         evaluated[n]["seeds"] = {str(seed): summarise(cells_of[n][seed])["overall"] for seed in args.seeds}
-        run = all_runs[all_methods[n].run].name
-        saved = args.out / "runs" / run / "checkpoints" / "last" / "pretrained_model" / "config.json"
+        run = all_runs[all_methods[n].run]
+        saved = args.out / "runs" / run.name / "checkpoints" / "last" / "pretrained_model" / "config.json"
         if saved.exists() and system2_steps(saved) is not None:  # the System 2 whose plans this row acted on
             evaluated[n]["system2"] = {"keypoint_history": args.keypoint_history, "keypoint_shift": args.keypoint_shift,
                                        "stage1_steps": args.stage1_steps, "steps": system2_steps(saved)}
         from .curves import learning_curve
 
-        evaluated[n]["curve"] = learning_curve(curves[n], args.out / "logs" / f"{run}.log")
+        evaluated[n]["curve"] = learning_curve(curves[n], args.out / "logs" / f"{run.name}.log")
+        if args.validate_episodes:
+            evaluated[n]["chosen"] = chosen_row(val[n], chosen[n], validation_tools(run), args)
     t = build_table(table, names, args, evaluated)
     t["evaluation"] = evaluation
     t["wall"] = benchmark_wall(args, set(evaluation) | set(t["training"]))
