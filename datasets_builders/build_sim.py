@@ -41,9 +41,9 @@ from lerobot_forge.spec import (AGENT_POS_DIM, KEYPOINTS_FUTURE_IS_PAD, OBS_ENV_
                                 STATE_NAMES, TOOLS, UNSEEN_TOOLS)
 
 from .cli_args import check_sim_args, sim_parser
-from .dataset_format import (ACTION_FEATURE, BUILD_META, ENV_STATE_FEATURE, SPLITS_FILE, BuildError, check_resumable,
-                             future_keypoints, keypoint_features, paper_card, replace_dir, split_record, split_root,
-                             write_json_atomic)
+from .dataset_format import (ACTION_FEATURE, BUILD_META, ENV_STATE_FEATURE, SPLITS_FILE, BuildError, build_environment,
+                             check_resumable, future_keypoints, keypoint_features, paper_card, replace_dir, split_record,
+                             split_root, write_json_atomic)
 from .mppi import MPPIConfig, MPPIPlanner, plan_episode
 from .quiet import progress_bars_off, quiet
 from .sharded import build_sharded, shard_tools
@@ -266,7 +266,8 @@ class SimBuilder:
                                                                                         for e in own))
                 os.replace(scratch / name, split_tmps[name])
             shutil.rmtree(scratch)
-        write_json_atomic(self.tmp / "meta" / BUILD_META, {**self.manifest, "command": "forge-build-sim"})
+        write_json_atomic(self.tmp / "meta" / BUILD_META, {**self.manifest, "command": "forge-build-sim",
+                                                           "built_with": build_environment()})
         for name, path in split_tmps.items():
             replace_dir(path, self.split_roots()[name])
         replace_dir(self.tmp, self.root)  # last: DIR exists only with its splits beside it

@@ -2,6 +2,7 @@
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -12,7 +13,7 @@ import numpy as np
 import pytest
 
 from forge_datasets.build_sim import BuildError, SimBuilder, group_seed, main
-from forge_datasets.dataset_format import future_keypoints, read_splits, split_root
+from forge_datasets.dataset_format import dataset_identity, future_keypoints, read_splits, split_root
 from forge_datasets.mppi import REWARDS, MPPIConfig, Term
 from gym_toolhit import ToolHitEnv
 from lerobot_forge.spec import HORIZON, SEEN_TOOLS, TOOLS
@@ -106,6 +107,24 @@ def test_splits_and_metadata(built):
     assert splits["split_datasets"]["seen"]["repo_id"] == f"{REPO}_seen"
     manifest = json.loads((built.with_name("toolhit.build") / "manifest.json").read_text())
     assert manifest["complete"] and manifest["episodes"] == 2 and manifest["mppi_threads_used"] == [2]
+
+
+def test_a_build_records_what_its_bytes_depend_on_outside_its_arguments(built, tmp_path):
+    """The same command gives other demonstrations under another MuJoCo release or CPU (docs/dataset.md):
+    meta/forge_build.json says which, dataset_identity (what every benchmark JSON records) carries it, and
+    the content hash does not depend on it."""
+    import mujoco
+
+    built_with = json.loads((built / "meta" / "forge_build.json").read_text())["built_with"]
+    assert built_with["mujoco"] == mujoco.__version__ and built_with["numpy"] == np.__version__
+    assert built_with["machine"] and built_with["cpu"].get("model name")
+    identity = dataset_identity(built)
+    assert identity["built_with"] == built_with
+    copy = tmp_path / "copy"
+    shutil.copytree(built, copy)
+    build = json.loads((copy / "meta" / "forge_build.json").read_text())
+    (copy / "meta" / "forge_build.json").write_text(json.dumps({**build, "built_with": {**built_with, "mujoco": "0.0"}}))
+    assert dataset_identity(copy)["sha256"] == identity["sha256"]
 
 
 def test_split_datasets_carry_only_their_tools_and_their_own_stats(built):
