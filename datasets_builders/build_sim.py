@@ -41,9 +41,9 @@ from lerobot_forge.spec import (AGENT_POS_DIM, KEYPOINTS_FUTURE_IS_PAD, OBS_ENV_
                                 STATE_NAMES, TOOLS, UNSEEN_TOOLS)
 
 from .cli_args import check_sim_args, sim_parser
-from .dataset_format import (ACTION_FEATURE, BUILD_META, ENV_STATE_FEATURE, SPLITS_FILE, BuildError, build_environment,
-                             check_resumable, future_keypoints, keypoint_features, paper_card, replace_dir, split_record,
-                             split_root, write_json_atomic)
+from .dataset_format import (ACTION_FEATURE, BUILD_META, ENV_STATE_FEATURE, SPLITS_FILE, BuildError, check_resumable,
+                             future_keypoints, keypoint_features, paper_card, replace_dir, split_record, split_root,
+                             write_json_atomic)
 from .mppi import MPPIConfig, MPPIPlanner, plan_episode
 from .quiet import progress_bars_off, quiet
 from .sharded import build_sharded, shard_tools
@@ -81,6 +81,26 @@ def _read_attempts(group_dir: Path) -> list[dict]:
         except (OSError, json.JSONDecodeError) as e:
             raise BuildError(f"corrupted attempt file {p} ({e}); delete it and rerun to redo that attempt") from e
     return sorted(out, key=lambda a: a["attempt"])
+
+
+def build_environment() -> dict:
+    """What a build's bytes depend on besides its arguments, written to meta/forge_build.json as `built_with`:
+    MPPI's rollouts pass through MuJoCo's contacts, where another MuJoCo release or another CPU's floating
+    point gives other demonstrations from the same command (docs/dataset.md)."""
+    import platform
+
+    import mujoco
+
+    cpu = {}
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            key, _, value = line.partition(":")
+            if key.strip() in ("model name", "cpu family", "model", "stepping") and key.strip() not in cpu:
+                cpu[key.strip()] = value.strip()
+    except OSError:  # not Linux
+        cpu["model name"] = platform.processor()
+    return {"mujoco": mujoco.__version__, "numpy": np.__version__, "python": platform.python_version(),
+            "machine": platform.machine(), "cpu": cpu}
 
 
 class SimBuilder:

@@ -178,26 +178,6 @@ def content_sha256(base: Path, files) -> str:
     return h.hexdigest()
 
 
-def build_environment() -> dict:
-    """What a build's bytes depend on besides its arguments, written to meta/forge_build.json as `built_with`:
-    MPPI's rollouts pass through MuJoCo's contacts, where another MuJoCo release or another CPU's floating
-    point gives other demonstrations from the same command (docs/dataset.md)."""
-    import platform
-
-    import mujoco
-
-    cpu = {}
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            key, _, value = line.partition(":")
-            if key.strip() in ("model name", "cpu family", "model", "stepping") and key.strip() not in cpu:
-                cpu[key.strip()] = value.strip()
-    except OSError:  # not Linux
-        cpu["model name"] = platform.processor()
-    return {"mujoco": mujoco.__version__, "numpy": np.__version__, "python": platform.python_version(),
-            "machine": platform.machine(), "cpu": cpu}
-
-
 def dataset_identity(root: Path, repo_id: str | None = None) -> dict:
     """What a benchmark records of the LeRobotDataset it ran on instead of a local path: its folder name,
     repo id (`repo_id`, else meta/forge_build.json's), episode and frame counts, and the sha256 of
