@@ -260,10 +260,15 @@ def chosen_markdown(t: dict, source: str, main: dict | None = None) -> str:
         if len(c["seeds"]) > 1:
             lines.append(f"| {LABELS.get(n, n)} | pooled | | | {fmt(c['overall']['successes'], c['overall']['n'])} | "
                          f"{fmt(m['overall']['successes'], m['overall']['n'])} |")
-    h = t.get("hypotheses", {}).get("H1_chosen")
-    if h:
-        tests = "; ".join(f"{k}: {x['a']} vs {x['b']} (p = {x['p_a_gt_b']:.3f})" for k, x in h["tests"].items())
-        lines.append(f"\n**H1 at the chosen checkpoints**: **{h['verdict']}**. {tests}.")
+    for key, where in (("H1_chosen", "the chosen checkpoints"), ("H1", "the last checkpoints")):
+        h = t.get("hypotheses", {}).get(key) if source != "this table" or key == "H1_chosen" else None
+        if h:
+            tests = "; ".join(f"{k}: {x['a']} vs {x['b']} (p = {x['p_a_gt_b']:.3f})" for k, x in h["tests"].items())
+            lines.append(f"\n**H1 at {where}**: **{h['verdict']}**. {tests}.")
+    if source != "this table":  # the test tools' own curve (first seed), which the choice never looked at
+        lines.append("\nUnseen-tool learning curves (first seed): " + "; ".join(
+            f"{LABELS.get(n, n)} " + ", ".join(f"{p['step']}: {p['successes']}/{p['n']}" for p in m["curve"]["points"])
+            + f" ({m['curve']['verdict']})" for n, m in rows.items() if m.get("curve", {}).get("points")) + ".")
     return "\n".join(lines) + "\n"
 
 
