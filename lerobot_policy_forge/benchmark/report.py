@@ -225,11 +225,12 @@ def dataset_line(t: dict) -> str:
                                    if w else "") + ".\n")
 
 
-def chosen_markdown(t: dict, source: str, main: dict | None = None) -> str:
+def chosen_markdown(t: dict, source: str, main: dict | None = None, own_file: bool = True) -> str:
     """The rows of a table run with --validate-episodes, each at the checkpoint its validation rollouts (new
     scenes of its training tools) chose and at its last, seed by seed; `main`: Table 1 of the same build,
     whose last-checkpoint rows of the same seeds these should equal (the benchmark is deterministic on one
-    machine: a mismatch says so)."""
+    machine: a mismatch says so). `own_file`: the rows are a file of their own, not the table on the page
+    above (whose dataset, H1 and curves the page already shows)."""
     rows = {n: m for n, m in t["methods"].items() if "chosen" in m}
     if not rows:
         return ""
@@ -244,7 +245,7 @@ def chosen_markdown(t: dict, source: str, main: dict | None = None) -> str:
              f"({t['episodes_per_setting']} rollouts per tool x setting from seed {t['eval_seed']}), at the checkpoint "
              "that succeeded most there (ties: the later). Early stopping on validation rollouts, the choice a "
              "reviewer accepts; choosing on the test tools' curve would not be.\n",
-             *([dataset_line(t)] if main is None and t.get("dataset") and source != "this table" else []),
+             *([dataset_line(t)] if main is None and t.get("dataset") and own_file else []),
              "| method | seed | validation success per checkpoint | chosen | unseen tools, chosen checkpoint | unseen tools, last checkpoint |",
              "|---|---|---|---|---|---|"]
     for n, m in rows.items():
@@ -261,11 +262,11 @@ def chosen_markdown(t: dict, source: str, main: dict | None = None) -> str:
             lines.append(f"| {LABELS.get(n, n)} | pooled | | | {fmt(c['overall']['successes'], c['overall']['n'])} | "
                          f"{fmt(m['overall']['successes'], m['overall']['n'])} |")
     for key, where in (("H1_chosen", "the chosen checkpoints"), ("H1", "the last checkpoints")):
-        h = t.get("hypotheses", {}).get(key) if source != "this table" or key == "H1_chosen" else None
+        h = t.get("hypotheses", {}).get(key) if own_file or key == "H1_chosen" else None
         if h:
             tests = "; ".join(f"{k}: {x['a']} vs {x['b']} (p = {x['p_a_gt_b']:.3f})" for k, x in h["tests"].items())
             lines.append(f"\n**H1 at {where}**: **{h['verdict']}**. {tests}.")
-    if source != "this table":  # the test tools' own curve (first seed), which the choice never looked at
+    if own_file:  # the test tools' own curve (first seed), which the choice never looked at
         lines.append("\nUnseen-tool learning curves (first seed): " + "; ".join(
             f"{LABELS.get(n, n)} " + ", ".join(f"{p['step']}: {p['successes']}/{p['n']}" for p in m["curve"]["points"])
             + f" ({m['curve']['verdict']})" for n, m in rows.items() if m.get("curve", {}).get("points")) + ".")
@@ -507,7 +508,7 @@ def write_report(results_dir: Path, docs: Path, figure: Path) -> None:
                             f"({t['wall']['note']}" + (f"; first start to last end {t['wall']['span_s'] / 60:.0f} min"
                                                        if "span_s" in t["wall"] else "") + ")." if t.get("wall") else "")
                          + "\n")
-        parts.append(chosen_markdown(t, "this table"))
+        parts.append(chosen_markdown(t, "this table", own_file=False))
         if name == "main":
             parts.append(other_builds_markdown(t, results_dir))
         session = Path(results_dir) / "one_session.json"
