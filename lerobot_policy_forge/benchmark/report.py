@@ -264,7 +264,7 @@ def chosen_markdown(t: dict, source: str, main: dict | None = None, own_file: bo
     for key, where in (("H1_chosen", "the chosen checkpoints"), ("H1", "the last checkpoints")):
         h = t.get("hypotheses", {}).get(key) if own_file or key == "H1_chosen" else None
         if h:
-            tests = "; ".join(f"{k}: {x['a']} vs {x['b']} (p = {x['p_a_gt_b']:.3f})" for k, x in h["tests"].items())
+            tests = tests_text(h)
             lines.append(f"\n**H1 at {where}**: **{h['verdict']}**. {tests}.")
     if own_file:  # the test tools' own curve (first seed), which the choice never looked at
         lines.append("\nUnseen-tool learning curves (first seed): " + "; ".join(
@@ -298,11 +298,16 @@ def build_hash(t: dict) -> str | None:
     return f"`{sha[:8]}`" if sha else None
 
 
+def tests_text(h: dict) -> str:
+    """A hypothesis' tests in one line: each comparison's rates and one-sided p."""
+    return "; ".join(f"{k}: {x['a']} vs {x['b']} (p = {x['p_a_gt_b']:.3f})" for k, x in h["tests"].items())
+
+
 def hypotheses_markdown(t: dict) -> list[str]:
     """A table's hypothesis verdicts, a bullet each, with the tests behind them."""
     out = []
     for h, v in t["hypotheses"].items():
-        tests = "; ".join(f"{k}: {x['a']} vs {x['b']} (p = {x['p_a_gt_b']:.3f})" for k, x in v["tests"].items())
+        tests = tests_text(v)
         out.append(f"- **{h}** ({v['claim']}): **{v['verdict']}**. {tests}.")
     return out
 
