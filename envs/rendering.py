@@ -18,9 +18,18 @@ def new_renderer(model: mujoco.MjModel, height: int, width: int) -> mujoco.Rende
     return r
 
 
+def _state_key(data: mujoco.MjData) -> tuple:
+    """What a render of `data` depends on that changes while the model stands still: the clock, the joints
+    and the mocap bodies (the target cube)."""
+    return data.time, data.qpos.tobytes(), data.mocap_pos.tobytes(), data.mocap_quat.tobytes()
+
+
 class CameraViews:
     """The camera's two renderers, each made on first use: at the observation size (what the policy
-    sees, and the segmentation / depth buffers) and at the visualization size (env.render())."""
+    sees, and the segmentation / depth buffers) and at the visualization size (env.render()). When the
+    two sizes are one, env.render() reuses the observation frame of the same state instead of rendering
+    it again: the same camera, scene options and renderer flags give the same pixels, and an offscreen
+    render (llvmpipe) is ~2.6 ms, most of a rendered step in lerobot-eval."""
 
     def __init__(self, model: mujoco.MjModel, cam_id: int, scene_option: mujoco.MjvOption,
                  obs_hw: tuple[int, int], vis_hw: tuple[int, int]):
@@ -28,6 +37,7 @@ class CameraViews:
         self.obs_hw, self.vis_hw = obs_hw, vis_hw
         self._obs: mujoco.Renderer | None = None
         self._vis: mujoco.Renderer | None = None
+        self._last: tuple[tuple, np.ndarray] | None = None  # (state key, the last observation frame)
 
     def _obs_renderer(self) -> mujoco.Renderer:
         if self._obs is None:
@@ -38,7 +48,9 @@ class CameraViews:
         """(H, W, 3) uint8 at the observation size."""
         r = self._obs_renderer()
         r.update_scene(data, camera=self.cam_id, scene_option=self.scene_option)
-        return r.render().copy()
+        frame = r.render().copy()
+        self._last = (_state_key(data), frame)
+        return frame
 
     def buffer(self, data: mujoco.MjData, kind: str) -> np.ndarray:
         """The `kind` ('segmentation' or 'depth') buffer at the observation size."""
@@ -52,12 +64,15 @@ class CameraViews:
 
     def vis_rgb(self, data: mujoco.MjData) -> np.ndarray:
         """(vis_H, vis_W, 3) uint8 at the visualization size, nothing drawn."""
+        if self.vis_hw == self.obs_hw and self._last is not None and self._last[0] == _state_key(data):
+            return self._last[1].copy()
         if self._vis is None:
             self._vis = new_renderer(self.model, *self.vis_hw)
         self._vis.update_scene(data, camera=self.cam_id, scene_option=self.scene_option)
         return self._vis.render().copy()
 
     def close(self) -> None:
+        self._last = None
         for name in ("_obs", "_vis"):
             r = getattr(self, name)
             if r is not None:

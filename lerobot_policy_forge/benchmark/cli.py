@@ -112,7 +112,9 @@ def parse_args(argv=None):
                    help="lerobot-eval --seed of the validation rollouts (the test's is --eval-seed; the builder's >= 100000)")
     p.add_argument("--eval-jobs", type=int, default=2, help="lerobot-eval processes at once")
     p.add_argument("--eval-seed", type=int, default=1000, help="lerobot-eval --seed (builder seeds are >= 100000)")
-    p.add_argument("--eval-batch", type=int, default=10, help="lerobot-eval --eval.batch_size")
+    p.add_argument("--eval-batch", type=int, default=1,
+                   help="lerobot-eval --eval.batch_size: 1 is fastest on a CPU (a batch steps until its last episode "
+                        "ends; benchmarks/eval_speed.py)")
     p.add_argument("--eval-settings", default="1,2,3", help="settings evaluated (all three for results)")
     # where the tables go: under --out by default, never beside the installed package (this repository's
     # pages are written with --results-dir benchmarks/results --docs docs/benchmark.md --figure docs/figures/benchmark.png)

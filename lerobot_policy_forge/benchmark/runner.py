@@ -265,6 +265,21 @@ def validation_tools(run: Run) -> list[str]:
     return list(DIVERSITY_SPLITS.get(run.data, TOOLS))
 
 
+def eval_command(model: Path, tool: str, episodes: int, seed: int, out: Path, settings: list[int], batch: int,
+                 device: str = "cpu", env_flags: tuple[str, ...] | list[str] = ()) -> list[str]:
+    """The lerobot-eval command line of checkpoint `model` on `tool`: `episodes` rollouts per setting from
+    `seed`, `batch` envs stepped together (benchmarks/eval_speed.py times it)."""
+    shape = json.loads((model / "config.json").read_text())["input_features"][OBS_IMAGE]["shape"]
+    # as trained; the videos lerobot-eval writes at the same size (rendering them at 256 px was a third of a
+    # rollout; at the observation size env.render() reuses the observation's frame)
+    size = [f"--env.observation_height={shape[1]}", f"--env.observation_width={shape[2]}",
+            f"--env.visualization_height={shape[1]}", f"--env.visualization_width={shape[2]}"]
+    return [str(BIN / "lerobot-eval"), f"--policy.path={model}", f"--policy.device={device}", "--env.type=toolhit",
+            *size, f"--env.tools=[{tool}]", f"--env.settings=[{','.join(map(str, settings))}]", *env_flags,
+            f"--eval.n_episodes={episodes}", f"--eval.batch_size={min(batch, episodes)}",
+            "--eval.use_async_envs=false", f"--seed={seed}", f"--output_dir={out}"]
+
+
 def evaluate(method: Method, tool: str, args, run: str | None = None, step: int | None = None,
              episodes: int | None = None, kind: str = "test") -> Path:
     """lerobot-eval of run `run` (default: the method's) at checkpoint `step` (default: its last) on `tool`;
@@ -280,15 +295,7 @@ def evaluate(method: Method, tool: str, args, run: str | None = None, step: int 
     log = args.out / "logs" / f"eval_{out.parent.name}_{tool}.log"
     n = episodes or args.episodes_per_setting
     seed = args.validate_seed if kind == "val" else args.eval_seed
-    shape = json.loads((model / "config.json").read_text())["input_features"][OBS_IMAGE]["shape"]
-    # as trained; the videos lerobot-eval writes at the same size (rendering them at 256 px was a third of a rollout)
-    size = [f"--env.observation_height={shape[1]}", f"--env.observation_width={shape[2]}",
-            f"--env.visualization_height={shape[1]}", f"--env.visualization_width={shape[2]}"]
-    cmd = [str(BIN / "lerobot-eval"), f"--policy.path={model}", f"--policy.device={args.device}", "--env.type=toolhit",
-           *size,
-           f"--env.tools=[{tool}]", f"--env.settings=[{','.join(map(str, args.eval_settings))}]", *method.env_flags,
-           f"--eval.n_episodes={n}", f"--eval.batch_size={min(args.eval_batch, n)}", "--eval.use_async_envs=false",
-           f"--seed={seed}", f"--output_dir={out}"]
+    cmd = eval_command(model, tool, n, seed, out, args.eval_settings, args.eval_batch, args.device, method.env_flags)
     t = time.time()
     with open(log, "w") as f:
         f.write(f"$ {' '.join(cmd)}\n")

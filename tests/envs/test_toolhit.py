@@ -227,6 +227,40 @@ def test_tool_specs_fit_the_panda_hand(tool):
     assert env._tool_touches_fingers()
 
 
+def test_render_at_the_observation_size_reuses_the_observation_frame_of_the_same_state_only():
+    from gym_toolhit.rendering import new_renderer
+
+    env = ToolHitEnv(tool="hammer", setting=1, observation_height=64, observation_width=64,
+                     visualization_height=64, visualization_width=64)
+    env.reset(seed=1)
+    action = np.zeros(7, dtype=np.float32)
+    action[[0, 6]] = 0.5, 1.0
+    obs, *_ = env.step(action)
+
+    def fresh() -> np.ndarray:  # the camera rendered by a renderer of its own
+        r = new_renderer(env.model, 64, 64)
+        r.update_scene(env.data, camera=env.cam_id, scene_option=env._scene_option)
+        frame = r.render().copy()
+        r.close()
+        return frame
+
+    # the observation is what a second renderer gives, so the visualization may reuse it
+    np.testing.assert_array_equal(obs["pixels"]["agentview"], fresh())
+    np.testing.assert_array_equal(env._camera.vis_rgb(env.data), obs["pixels"]["agentview"])
+    frame = env.render()
+    assert env._camera._vis is None  # no second render, no second renderer
+    env._camera._last = None  # forget the frame: render() renders the visualization itself, to the same image
+    np.testing.assert_array_equal(env.render(), frame)
+    # a state no observation has seen is rendered anew, not served from the last frame
+    env.step(action)
+    mujoco.mj_step(env.model, env.data, 200)
+    mujoco.mj_forward(env.model, env.data)
+    moved = fresh()
+    assert not np.array_equal(moved, env._last_frame)
+    np.testing.assert_array_equal(env._camera.vis_rgb(env.data), moved)
+    env.close()
+
+
 def test_render_is_visualization_sized_with_the_points_drawn():
     from gym_toolhit import keypoints as K
     from gym_toolhit.camera import project
