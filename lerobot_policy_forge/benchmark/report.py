@@ -65,6 +65,7 @@ names the System 2 it had; a table of another build is kept as `benchmark_TABLE_
 planner table), `--keypoint-history`, `--keypoint-shift` and `--keypoint-steps` (System 2's history
 input, training augmentation, default 8 px, and sampling steps, default the policy's 1; docs/policy.md), `--batch-size`, `--eval-seed` (1000; the builder's seeds are >= 100000, so
 evaluation never replays a training episode), `--eval-jobs` (lerobot-eval processes at once, 2),
+`--eval-batch` (lerobot-eval's envs stepped together, 1: the fastest on a CPU, docs/policy.md "Evaluation speed"),
 `--validate-episodes N` (checkpoint choice: every seed's curve checkpoints and its last also rolled out N
 times per setting on new scenes of the tools it trained on, from `--validate-seed` 2000, and the row tested,
 as the last is, at the best of them: its `chosen` rates; the test tools are never looked at), `--device`.
