@@ -532,6 +532,21 @@ def test_the_tables_wall_clock_counts_the_time_spent_in_it(tmp_path):
     assert merged["wall_s"] == pytest.approx(30 + 100 + 60 + 40 + 50) and merged["span_s"] == pytest.approx(25_050)
 
 
+def test_evaluations_run_at_once_share_the_cores_between_their_threads(monkeypatch):
+    """--eval-jobs lerobot-eval processes get a share of the cores each for torch's threads (OMP_NUM_THREADS), and a
+    user's own OMP_NUM_THREADS is kept."""
+    from lerobot_policy_forge.benchmark.runner import eval_environment
+
+    monkeypatch.delenv("OMP_NUM_THREADS", raising=False)
+    monkeypatch.setattr(os, "cpu_count", lambda: 2)
+    assert eval_environment(2)["OMP_NUM_THREADS"] == "1" and eval_environment(1)["OMP_NUM_THREADS"] == "2"
+    monkeypatch.setattr(os, "cpu_count", lambda: 16)
+    assert eval_environment(2)["OMP_NUM_THREADS"] == "8" and eval_environment(32)["OMP_NUM_THREADS"] == "1"
+    assert eval_environment(2)["PATH"] == os.environ["PATH"]  # the rest of the environment as it is
+    monkeypatch.setenv("OMP_NUM_THREADS", "3")
+    assert eval_environment(2)["OMP_NUM_THREADS"] == "3"
+
+
 def test_a_checkpoint_is_chosen_on_validation_rollouts_later_on_ties(tmp_path):
     """--validate-episodes: the checkpoint with the most validation successes, the later on a tie, and the row's
     chosen rates are the test cells at it, seed by seed and pooled; H1 is judged again on them."""

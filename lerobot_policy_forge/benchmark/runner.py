@@ -5,6 +5,7 @@ or redone); `run_table` trains and evaluates what a table needs, seed after seed
 from __future__ import annotations
 
 import json
+import os
 import re
 import shutil
 import subprocess
@@ -280,6 +281,14 @@ def eval_command(model: Path, tool: str, episodes: int, seed: int, out: Path, se
             "--eval.use_async_envs=false", f"--seed={seed}", f"--output_dir={out}"]
 
 
+def eval_environment(jobs: int) -> dict[str, str]:
+    """The environment of one of `jobs` lerobot-eval processes run at once: torch's threads a share of the
+    cores (OMP_NUM_THREADS, unless set), as two processes of two threads each on 2 cores wait on each
+    other's spinning threads (a rollout 1.6-2.8x slower measured; docs/policy.md "Evaluation speed")."""
+    share = str(max(1, (os.cpu_count() or 1) // max(1, jobs)))
+    return {**os.environ, "OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS") or share}
+
+
 def evaluate(method: Method, tool: str, args, run: str | None = None, step: int | None = None,
              episodes: int | None = None, kind: str = "test") -> Path:
     """lerobot-eval of run `run` (default: the method's) at checkpoint `step` (default: its last) on `tool`;
@@ -300,7 +309,8 @@ def evaluate(method: Method, tool: str, args, run: str | None = None, step: int 
     with open(log, "w") as f:
         f.write(f"$ {' '.join(cmd)}\n")
         f.flush()
-        rc = subprocess.run(cmd, stdout=f, stderr=subprocess.STDOUT, cwd=args.out).returncode
+        rc = subprocess.run(cmd, stdout=f, stderr=subprocess.STDOUT, cwd=args.out,
+                            env=eval_environment(args.eval_jobs)).returncode
     if rc != 0 or not info.exists():
         raise BenchmarkError(f"lerobot-eval of {method.name} on {tool} failed (exit {rc}); see the end of {log}")
     print(f"  {method.name}: evaluated {out.parent.name} on {tool} in {time.time() - t:.0f} s", flush=True)
