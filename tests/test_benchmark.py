@@ -532,6 +532,15 @@ def test_the_tables_wall_clock_counts_the_time_spent_in_it(tmp_path):
     assert merged["wall_s"] == pytest.approx(30 + 100 + 60 + 40 + 50) and merged["span_s"] == pytest.approx(25_050)
 
 
+def test_a_p_value_too_small_for_three_decimals_reads_below_a_thousandth():
+    from lerobot_policy_forge.benchmark.report import p_text, tests_text
+
+    h = {"tests": {"forge>fm": {"a": "304/810", "b": "237/810", "p_a_gt_b": 0.00004},
+                   "forge>dp": {"a": "304/810", "b": "49/270", "p_a_gt_b": 0.0134}}}
+    assert tests_text(h) == "forge>fm: 304/810 vs 237/810 (p < 0.001); forge>dp: 304/810 vs 49/270 (p = 0.013)"
+    assert p_text(0.0004) == "< 0.001" and p_text(0.0006) == "0.001" and p_text(0.5) == "0.500"
+
+
 def test_evaluations_run_at_once_share_the_cores_between_their_threads(monkeypatch):
     """--eval-jobs lerobot-eval processes get a share of the cores each for torch's threads (OMP_NUM_THREADS), and a
     user's own OMP_NUM_THREADS is kept."""

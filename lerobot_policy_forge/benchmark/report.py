@@ -194,7 +194,7 @@ def variant_markdown(main: dict, variant: dict, source: str, base: str = "Table 
         cells = [f"{seed}", fmt(r["successes"], r["n"])]
         for other in ("forge", "fm"):
             o = main["methods"].get(other, {}).get("seeds", {}).get(seed)
-            cells += [fmt(o["successes"], o["n"]), f"{one_sided_p(r['successes'], r['n'], o['successes'], o['n']):.3f}"] \
+            cells += [fmt(o["successes"], o["n"]), p_text(one_sided_p(r['successes'], r['n'], o['successes'], o['n']))] \
                 if o else ["--", "--"]
         lines.append("| " + " | ".join(cells) + " |")
     seeds_of = v.get("seeds", {})
@@ -205,7 +205,7 @@ def variant_markdown(main: dict, variant: dict, source: str, base: str = "Table 
             o = [main["methods"].get(other, {}).get("seeds", {}).get(seed) for seed in seeds_of]
             if all(o):
                 ok, on = sum(x["successes"] for x in o), sum(x["n"] for x in o)
-                cells += [fmt(ok, on), f"{one_sided_p(k, n, ok, on):.3f}"]
+                cells += [fmt(ok, on), p_text(one_sided_p(k, n, ok, on))]
             else:
                 cells += ["--", "--"]
         lines.append("| " + " | ".join(cells) + " |")
@@ -287,7 +287,7 @@ def print_table(t: dict) -> None:
           f"{t['episodes_per_setting']} episodes per tool x setting)")
     print(table_markdown(t))
     for h, v in t["hypotheses"].items():
-        print(f"{h}: {v['verdict']} ({'; '.join(f'{k}: {x['a']} vs {x['b']}, p={x['p_a_gt_b']:.3f}' for k, x in v['tests'].items())})")
+        print(f"{h}: {v['verdict']} ({'; '.join(f'{k}: {x['a']} vs {x['b']}, {p_clause(x['p_a_gt_b'])}' for k, x in v['tests'].items())})")
     if t["missing"]:
         print(f"not run: {', '.join(t['missing'])}")
 
@@ -299,9 +299,20 @@ def build_hash(t: dict) -> str | None:
     return f"`{sha[:8]}`" if sha else None
 
 
+def p_text(p: float) -> str:
+    """A p-value as the page prints it: three decimals, and "< 0.001" rather than a p of 0.000."""
+    return "< 0.001" if p < 0.0005 else f"{p:.3f}"
+
+
+def p_clause(p: float) -> str:
+    """"p = 0.013", "p < 0.001"."""
+    text = p_text(p)
+    return f"p {text}" if text.startswith("<") else f"p = {text}"
+
+
 def tests_text(h: dict) -> str:
     """A hypothesis' tests in one line: each comparison's rates and one-sided p."""
-    return "; ".join(f"{k}: {x['a']} vs {x['b']} (p = {x['p_a_gt_b']:.3f})" for k, x in h["tests"].items())
+    return "; ".join(f"{k}: {x['a']} vs {x['b']} ({p_clause(x['p_a_gt_b'])})" for k, x in h["tests"].items())
 
 
 def hypotheses_markdown(t: dict) -> list[str]:
