@@ -62,7 +62,8 @@ def main(argv: list[str] | None = None) -> None:
         rows.append(row)
         print(f"batch {batch:>3}: {row['rollouts']} rollouts in {row['wall_s']} s wall ({row['eval_s']} s of rollouts, "
               f"{row['eval_s_per_rollout']} s each; {videos} videos), success {row['success']}", flush=True)
-    result = {"policy": str(args.policy), "tool": args.tool, "settings": settings, "episodes_per_setting": args.episodes,
+    # the checkpoint as its run names it (runs/RUN/checkpoints/STEP/pretrained_model), no local path
+    result = {"policy": "/".join(args.policy.resolve().parts[-5:]), "tool": args.tool, "settings": settings, "episodes_per_setting": args.episodes,
               "seed": args.seed, "rows": rows,
               "machine": {"cpu": platform.processor() or platform.machine(), "cores": os.cpu_count(),
                           "python": platform.python_version()}}
