@@ -21,5 +21,5 @@ forge-build-sim --tools all --settings 1,2,3 --episodes 10 --image-size 64 --roo
 stamp "END build rc=$?"
 forge-benchmark --dataset data/toolhit64 --out outputs/benchmark --table main --methods forge,fm \
     --steps 4000 --seeds 1000,1001,1002 --episodes-per-setting 30 --save-freq 1000 \
-    --results-dir benchmarks/results --docs docs/benchmark.md --figure docs/figures/benchmark.png
+    --validate-episodes 10 --results-dir benchmarks/results --docs docs/benchmark.md --figure docs/figures/benchmark.png
 stamp "END benchmark rc=$?"

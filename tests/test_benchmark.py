@@ -627,3 +627,13 @@ def test_validation_rollouts_choose_the_checkpoint_that_is_tested(two_tools, tmp
             assert "--seed=1000" in (work / "logs" / f"eval_fm@2_chosen_{tool}.log").read_text()
     assert ch["overall"]["n"] == 3 and t["budget"]["validate_episodes"] == 1
     assert "Checkpoints chosen on the training tools" in (tmp_path / "benchmark.md").read_text()
+
+
+def test_the_one_session_paragraph_says_whether_the_timed_run_chose_checkpoints():
+    from lerobot_policy_forge.benchmark.report import one_session_markdown
+
+    timed = json.loads((Path(__file__).parents[1] / "benchmarks/results/one_session.json").read_text())
+    without = one_session_markdown({**timed, "budget": {**timed["budget"], "validate_episodes": None}})
+    assert "without checkpoint choice" in without and "4000 steps, seeds 1000, 1001, 1002" in without
+    chosen = one_session_markdown({**timed, "budget": {**timed["budget"], "validate_episodes": 10}})
+    assert "with checkpoint choice (`--validate-episodes 10`)" in chosen

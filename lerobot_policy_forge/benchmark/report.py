@@ -41,7 +41,7 @@ INTRO = """# Benchmark: the paper's three tables on ToolHit
 forge-build-sim --tools all --settings 1,2,3 --episodes 10 --image-size 64 --root data/toolhit64 --repo-id local/toolhit64
 forge-benchmark --dataset data/toolhit64 --out outputs/benchmark --table main --methods forge,fm \\
     --steps 4000 --seeds 1000,1001,1002 --episodes-per-setting 30 --save-freq 1000 \\
-    --results-dir benchmarks/results --docs docs/benchmark.md --figure docs/figures/benchmark.png
+    --validate-episodes 10 --results-dir benchmarks/results --docs docs/benchmark.md --figure docs/figures/benchmark.png
 ```
 
 drives LeRobot's own training loop and `lerobot-eval` (no forked loops) for every row of the
@@ -417,8 +417,12 @@ def one_session_markdown(o: dict) -> str:
     train = ", ".join(f"{k} {v / 60:.0f}" for k, v in o["training_wall_s"].items())
     same = all(o["rates_same_as_reference"].values())
     note = f"; {o['note']}" if o.get("note") else ""
+    b = o.get("budget", {})
+    choice = (f"with checkpoint choice (`--validate-episodes {b['validate_episodes']}`)" if b.get("validate_episodes")
+              else "without checkpoint choice (no `--validate-episodes`, the page's command when it ran)")
     return (f"**One session.** The two commands at the top of this page, run from a fresh checkout by "
-            f"`bash benchmarks/one_session.sh LOG` ({o['machine']}; {o['started']} to {o['finished']}{note}): "
+            f"`bash benchmarks/one_session.sh LOG` ({o['machine']}; {o['started']} to {o['finished']}{note}), "
+            f"{b.get('steps', '?')} steps, seeds {', '.join(map(str, b.get('seeds', [])))}, {choice}: "
             f"the build {h(o['build_s'])}, the benchmark {h(o['benchmark_s'])} (training runs, min: {train}; "
             f"{o['evaluation_clock_total_s'] / 60:.0f} min of lerobot-eval's clock, 2 at a time), "
             f"**{h(o['total_s'])} in all**: {'within' if o['within_aim_2_5h'] else 'over'} the aim of 2.5 h, "
