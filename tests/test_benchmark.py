@@ -598,6 +598,12 @@ def test_a_checkpoint_is_chosen_on_validation_rollouts_later_on_ties(tmp_path):
     alone = other_builds_markdown({"dataset": {"sha256": "a" * 64}, "methods": {}}, tmp_path)
     assert "Checkpoints chosen on the training tools (benchmarks/results/benchmark_main_chosen.json, build `bbbbbbbb`" in alone
     assert "built with MuJoCo 4.2.0 on AMD EPYC" in alone and "Not shown" not in alone and "Table 1's" not in alone
+    # H3 (FORGE against the ATM-style tracks, at the last checkpoints) reads beside H1 in a file of its own
+    atm = {"overall": {"successes": 2, "n": 60}, "per_tool": {"book": {"successes": 2, "n": 60}},
+           "seeds": {"7": {"successes": 2, "n": 60}}}
+    with_atm = {**t, "hypotheses": hypotheses("main", {"forge": forge, "fm": fm, "atm": atm})}
+    assert "**H3 at the last checkpoints**: **held**. forge>atm: 15/60" in chosen_markdown(with_atm, "x.json")
+    assert "H3" not in chosen_markdown(with_atm, "x.json", own_file=False)
 
 
 @pytest.mark.slow

@@ -262,11 +262,12 @@ def chosen_markdown(t: dict, source: str, main: dict | None = None, own_file: bo
         if len(c["seeds"]) > 1:
             lines.append(f"| {LABELS.get(n, n)} | pooled | | | {fmt(c['overall']['successes'], c['overall']['n'])} | "
                          f"{fmt(m['overall']['successes'], m['overall']['n'])} |")
-    for key, where in (("H1_chosen", "the chosen checkpoints"), ("H1", "the last checkpoints")):
+    for key, where in (("H1_chosen", "the chosen checkpoints"), ("H1", "the last checkpoints"),
+                       ("H3", "the last checkpoints")):
         h = t.get("hypotheses", {}).get(key) if own_file or key == "H1_chosen" else None
         if h:
             tests = tests_text(h)
-            lines.append(f"\n**H1 at {where}**: **{h['verdict']}**. {tests}.")
+            lines.append(f"\n**{key.split('_')[0]} at {where}**: **{h['verdict']}**. {tests}.")
     if own_file:  # the test tools' own curve (first seed), which the choice never looked at
         lines.append("\nUnseen-tool learning curves (first seed): " + "; ".join(
             f"{LABELS.get(n, n)} " + ", ".join(f"{p['step']}: {p['successes']}/{p['n']}" for p in m["curve"]["points"])
