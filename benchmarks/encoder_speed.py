@@ -1,7 +1,7 @@
 """What is left of a training step once the data is in memory: the image encoder's update, and the means that
 would leave the math alone (memory layout, torch.compile, torch threads), each measured on this machine.
 
-    python benchmarks/encoder_speed.py [--preset cpu] [--batch 64] [--size 64] [--steps 40] [--rounds 4]
+    python benchmarks/encoder_speed.py [--batch 64] [--size 64] [--steps 40] [--rounds 4]
                                        [--json benchmarks/results/encoder_speed.json]
 
 The encoder every cpu-preset method trains (`ImageEncoder`, lerobot_forge/networks.py: 4 strided conv +
@@ -10,8 +10,9 @@ forward, a loss on its features, backward and an AdamW step, timed step by step 
 in four variants, one after the other in each of `--rounds` rounds (a shared machine drifts; the medians
 over rounds are reported): `eager` (what forge-train runs), `channels_last` (weights and input in NHWC),
 `compile` (torch.compile of the encoder, default inductor; its slowest first step, the compilation, reported
-apart: inductor's on-disk cache makes it short once the same graph has been compiled on this machine) and `eager, 1 thread` (torch.set_num_threads(1)). Also torch.profiler's split of the eager step
-by operator (convolutions forward and backward, the rest). Prints a table and writes JSON (no local paths).
+apart: inductor's on-disk cache makes it short once the same graph has been compiled on this machine) and
+`eager, 1 thread` (torch.set_num_threads(1)). Also torch.profiler's split of the eager step by operator
+(convolutions forward and backward, the rest). Prints a table and writes JSON (no local paths).
 """
 
 from __future__ import annotations
@@ -27,10 +28,11 @@ from pathlib import Path
 
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from lerobot_forge.configuration_forge import ForgeConfig  # noqa: E402
-from lerobot_forge.networks import ImageEncoder  # noqa: E402
-from lerobot_forge.presets import policy_kwargs  # noqa: E402
+from lerobot_forge.configuration_forge import ForgeConfig
+from lerobot_forge.networks import ImageEncoder
+from lerobot_forge.presets import policy_kwargs
+
+PRESET = "cpu"  # the benchmark's conv encoder (the paper preset's ResNet18: training_speed.py --paper)
 
 VARIANTS = ("eager", "channels_last", "compile", "eager, 1 thread")
 
@@ -88,7 +90,6 @@ def op_split(cfg: ForgeConfig, batch: int, size: int, steps: int = 10) -> dict:
 
 def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--preset", default="cpu", choices=["cpu"], help="the encoder of this preset (cpu: the conv net)")
     p.add_argument("--batch", type=int, default=64)
     p.add_argument("--size", type=int, default=64, help="image side in px (the benchmark's build: 64)")
     p.add_argument("--steps", type=int, default=40, help="timed steps per variant and round (>= 5)")
@@ -97,7 +98,7 @@ def main(argv=None) -> None:
     a = p.parse_args(argv)
     if a.steps < 5 or a.rounds < 1 or a.batch < 1 or a.size < 16:
         raise SystemExit("error: need --steps >= 5, --rounds >= 1, --batch >= 1 and --size >= 16")
-    cfg = ForgeConfig(**policy_kwargs(a.preset))
+    cfg = ForgeConfig(**policy_kwargs(PRESET))
     per = {v: [] for v in VARIANTS}
     compile_first = []
     for _ in range(a.rounds):
@@ -111,7 +112,7 @@ def main(argv=None) -> None:
                for v, s in per.items()}
     results["compile"]["first_step_s"] = max(compile_first)  # the round that compiled (later ones reuse it)
     split = op_split(cfg, a.batch, a.size)
-    print(f"ImageEncoder ({a.preset} preset), batch {a.batch}, {a.size} px, {torch.get_num_threads()} threads:")
+    print(f"ImageEncoder ({PRESET} preset), batch {a.batch}, {a.size} px, {torch.get_num_threads()} threads:")
     print(f"{'variant':<18} {'step (ms)':>10} {'vs eager':>9}")
     for v, r in results.items():
         print(f"{v:<18} {1000 * r['step_s']:>10.1f} {r['speedup_vs_eager']:>8.2f}x")
@@ -121,7 +122,7 @@ def main(argv=None) -> None:
         out = {"command": "python benchmarks/encoder_speed.py " + " ".join(argv if argv is not None else sys.argv[1:]),
                "machine": {"cpu": platform.processor() or platform.machine(), "cores": os.cpu_count(),
                            "torch": torch.__version__, "threads": torch.get_num_threads()},
-               "preset": a.preset, "batch": a.batch, "size": a.size, "steps": a.steps, "rounds": a.rounds,
+               "preset": PRESET, "batch": a.batch, "size": a.size, "steps": a.steps, "rounds": a.rounds,
                "results": results, "eager_op_split": split}
         a.json.parent.mkdir(parents=True, exist_ok=True)
         a.json.write_text(json.dumps(out, indent=1) + "\n")
