@@ -9,8 +9,9 @@ clock of the dataset build, of `forge-benchmark` and of both; from the benchmark
 of every training run (stage 1, forge and fm per seed) and lerobot-eval's own clock per method (two
 evaluations run at once, so their sum is about twice their wall). Against --reference (default: the
 results file as committed at the checkout's HEAD, i.e. before the run rewrote it): whether the build
-holds the same bytes (content hash) and the rates of every method and seed, side by side. Verdict: fits
-a 3-hour session, and the issue's aim of 2.5 h. Prints a table and writes JSON (no local paths).
+holds the same bytes (content hash) and the rates of every method and seed (and, with --validate-episodes,
+at the chosen checkpoints), side by side. Verdict: fits a 3-hour session, and the issue's aim of 2.5 h.
+Prints a table and writes JSON (no local paths).
 """
 
 from __future__ import annotations
@@ -53,15 +54,16 @@ def this_machine() -> str:
 
 
 def committed(results: Path) -> dict:
-    """The results file as committed at HEAD of the repository holding it."""
+    """The results file as committed at HEAD of the repository holding it, with its path there."""
     top = subprocess.run(["git", "-C", str(results.parent), "rev-parse", "--show-toplevel"], capture_output=True,
                          text=True, check=True).stdout.strip()
     rel = results.resolve().relative_to(Path(top).resolve()).as_posix()
     head = subprocess.run(["git", "-C", top, "rev-parse", "HEAD"], capture_output=True, text=True, check=True).stdout.strip()
     blob = subprocess.run(["git", "-C", top, "show", f"HEAD:{rel}"], capture_output=True, text=True)
     if blob.returncode != 0:
-        raise SystemExit(f"error: {rel} is not committed at HEAD; pass --reference FILE")
-    return {"commit": head, **json.loads(blob.stdout)}
+        raise SystemExit(f"error: {rel} is not committed at HEAD; commit it, or pass --reference with a results "
+                         f"file that is")
+    return {"commit": head, "file": rel, **json.loads(blob.stdout)}
 
 
 def rates(table: dict) -> dict:
@@ -72,6 +74,10 @@ def rates(table: dict) -> dict:
         o = m["overall"]
         out[name] = {"overall": f"{o['successes']}/{o['n']}",
                      "seeds": {s: f"{v['successes']}/{v['n']}" for s, v in m.get("seeds", {}).items()}}
+        if "chosen" in m:  # --validate-episodes: the rates at the checkpoint each seed's validation chose
+            c = m["chosen"]
+            out[name]["chosen"] = {"overall": f"{c['overall']['successes']}/{c['overall']['n']}", "steps": c["steps"],
+                                   "seeds": {s: f"{v['successes']}/{v['n']}" for s, v in c["seeds"].items()}}
     return out
 
 
@@ -79,7 +85,9 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--log", type=Path, required=True, help="benchmarks/one_session.sh's log")
     p.add_argument("--results", type=Path, default=Path("benchmarks/results/benchmark_main.json"))
-    p.add_argument("--reference", type=Path, default=None, help="results to compare with (default: as committed at HEAD)")
+    p.add_argument("--reference", type=Path, default=None,
+                   help="a results file to compare with, as committed at HEAD (default: --results as committed at "
+                        "HEAD, i.e. before the run rewrote it); e.g. the kept table of the build this run made")
     p.add_argument("--json", type=Path, default=Path("benchmarks/results/one_session.json"))
     p.add_argument("--note", default="", help="what else ran on the machine meanwhile, for the page")
     args = p.parse_args()
@@ -89,7 +97,9 @@ def main() -> None:
     wall = stamps(args.log)
     wall["machine"] = wall["machine"] or this_machine()
     table = json.loads(args.results.read_text())
-    ref = json.loads(args.reference.read_text()) if args.reference else committed(args.results)
+    if args.reference and not args.reference.exists():
+        raise SystemExit(f"error: --reference {args.reference} does not exist; pass a committed benchmark_main*.json")
+    ref = committed(args.reference or args.results)
     runs = {k: round(v["wall_s"]) for k, v in table["training"].items() if ROW.match(k)}
     evals = {k: {"eval_s": round(v["eval_s"]), "rollouts": v["rollouts"]} for k, v in table["evaluation"].items()
              if ROW.match(k)}
@@ -102,7 +112,7 @@ def main() -> None:
         "evaluation": evals, "evaluation_clock_total_s": sum(e["eval_s"] for e in evals.values()),
         "dataset_sha256": table["dataset"]["sha256"],
         "dataset_same_as_reference": table["dataset"]["sha256"] == ref["dataset"]["sha256"],
-        "reference_commit": ref.get("commit"),
+        "reference_commit": ref["commit"], "reference_file": ref["file"],
         "rates": mine, "reference_rates": {k: theirs.get(k) for k in mine}, "rates_same_as_reference": same,
         "fits_session_3h": wall["total_s"] <= SESSION_S, "within_aim_2_5h": wall["total_s"] <= AIM_S,
         "budget": table["budget"],
@@ -116,6 +126,8 @@ def main() -> None:
     for k in mine:
         print(f"{k:16s} {mine[k]['overall']:>8s} seeds {mine[k]['seeds']}  reference {theirs.get(k)}  "
               f"{'same' if same[k] else 'differs'}")
+        if "chosen" in mine[k]:
+            print(f"{'':16s} chosen {mine[k]['chosen']['overall']} at steps {mine[k]['chosen']['steps']}")
     print(f"fits a 3-hour session: {out['fits_session_3h']}; within 2.5 h: {out['within_aim_2_5h']}")
     args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps(out, indent=1) + "\n")

@@ -643,3 +643,9 @@ def test_the_one_session_paragraph_says_whether_the_timed_run_chose_checkpoints(
     assert "without checkpoint choice" in without and "4000 steps, seeds 1000, 1001, 1002" in without
     chosen = one_session_markdown({**timed, "budget": {**timed["budget"], "validate_episodes": 10}})
     assert "with checkpoint choice (`--validate-episodes 10`)" in chosen
+    assert "validation chose" not in chosen  # a run without chosen rates names none
+    picked = {"forge": {**timed["rates"]["forge"], "chosen": {"overall": "304/810", "steps": {"1000": 2000, "1001": 4000},
+                                                               "seeds": {}}}}
+    with_rates = one_session_markdown({**timed, "rates": {**timed["rates"], **picked}, "reference_file": "x.json"})
+    assert "at the checkpoints validation chose: forge 304/810 (steps 2000, 4000)" in with_rates
+    assert "(`x.json`)" in with_rates

@@ -419,6 +419,11 @@ def one_session_markdown(o: dict) -> str:
     same = all(o["rates_same_as_reference"].values())
     note = f"; {o['note']}" if o.get("note") else ""
     b = o.get("budget", {})
+    picked = {k: v["chosen"] for k, v in o["rates"].items() if v.get("chosen")}
+    chosen = ("; at the checkpoints validation chose: " + ", ".join(
+        f"{k} {c['overall']} (steps {', '.join(str(x) for x in c['steps'].values())})" for k, c in picked.items())
+        if picked else "")
+    where = f" (`{o['reference_file']}`)" if o.get("reference_file") else ""
     choice = (f"with checkpoint choice (`--validate-episodes {b['validate_episodes']}`)" if b.get("validate_episodes")
               else "without checkpoint choice (no `--validate-episodes`, the page's command when it ran)")
     return (f"**One session.** The two commands at the top of this page, run from a fresh checkout by "
@@ -430,9 +435,9 @@ def one_session_markdown(o: dict) -> str:
             f"{'inside' if o['fits_session_3h'] else 'outside'} a 3-hour session. The build (content hash "
             f"`{o['dataset_sha256'][:8]}`) "
             f"{'held the same bytes as' if o['dataset_same_as_reference'] else 'differed from'} the one committed "
-            f"at {o['reference_commit'][:7]}; the rates {'were the same' if same else 'differed'} "
+            f"at {o['reference_commit'][:7]}{where}; the rates {'were the same' if same else 'differed'} "
             f"({', '.join(f'{k} {v['overall']}' for k, v in o['rates'].items())}; committed then: "
-            f"{', '.join(f'{k} {v['overall']}' for k, v in o['reference_rates'].items() if v)}). "
+            f"{', '.join(f'{k} {v['overall']}' for k, v in o['reference_rates'].items() if v)}){chosen}. "
             f"`python benchmarks/one_session.py --log LOG` writes `benchmarks/results/one_session.json`.\n")
 
 
