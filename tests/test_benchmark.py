@@ -479,6 +479,42 @@ def test_a_table_of_another_build_is_kept_beside_the_new_one(tmp_path):
     assert "97/270" not in page and "Not shown (no Table 1 of their build here): benchmark_main_forge_shift4_steps1.json" in page
 
 
+def test_h1_across_builds_pools_every_build_and_counts_the_training_runs(tmp_path):
+    """One row per build with FORGE and FM on two or more common seeds at the main table's budget (a second
+    file of one build, a row of another budget or of one seed left out), the rollouts pooled over the builds,
+    and a sign test over the build x seed differences."""
+    from lerobot_policy_forge.benchmark.report import across_builds_markdown
+    from lerobot_policy_forge.benchmark.stats import sign_test_p
+
+    assert sign_test_p(8, 1) == 10 / 512 and sign_test_p(0, 0) == 1.0 and sign_test_p(0, 3) == 1.0
+
+    def row(*ks, chosen=None):
+        seeds = {str(1000 + i): {"successes": k, "n": 270} for i, k in enumerate(ks)}
+        r = {"overall": {"successes": sum(ks), "n": 270 * len(ks)}, "seeds": seeds}
+        return {**r, "chosen": {"overall": {"successes": chosen, "n": 270 * len(ks)}}} if chosen else r
+
+    def table(h, steps=4000, **methods):
+        return {"dataset": {"sha256": h * 64}, "budget": {"steps": steps, "stage1_steps": 8000}, "methods": methods}
+    main = table("a", forge=row(71, 82, 93), fm=row(85, 77, 86))
+    for name, t in {"benchmark_main.json": main,
+                    "benchmark_main_build_bbbbbbbb.json": table("b", forge=row(104, 79, 96, chosen=304),
+                                                                fm=row(77, 69, 91, chosen=237)),
+                    "benchmark_main_again_build_bbbbbbbb.json": table("b", forge=row(0, 0), fm=row(270, 270)),
+                    "benchmark_main_fm_steps8000_build_cccccccc.json": table("c", 8000, forge=row(9, 9), fm=row(1, 1)),
+                    "benchmark_main_one_seed.json": table("d", forge=row(200), fm=row(1))}.items():
+        (tmp_path / name).write_text(json.dumps(t))
+    page = across_builds_markdown(tmp_path, main)
+    rows = [line for line in page.splitlines() if line.startswith("| `")]
+    assert [r.split(" | ")[0] for r in rows] == ["| `aaaaaaaa`", "| `bbbbbbbb`"], rows
+    assert "| -14, +5, +7 |" in rows[0] and "| -- | -- |" in rows[0]
+    assert "| +27, +10, +5 | 304/810 = 0.38" in rows[1]
+    assert "FORGE 525/1620" in page and "FM 485/1620" in page
+    assert "ahead in 5 of the 6 training runs (build x seed), behind in 1 (sign test p = 0.109)" in page
+    (tmp_path / "benchmark_main_build_bbbbbbbb.json").unlink()
+    (tmp_path / "benchmark_main_again_build_bbbbbbbb.json").unlink()
+    assert across_builds_markdown(tmp_path, main) == ""  # one build: nothing across builds to say
+
+
 def test_a_variant_of_several_seeds_is_pooled_against_the_same_seeds():
     """FORGE retrained on another System 2 with 3 seeds: a pooled row sums its seeds and sets them against the
     sum of the same seeds of the table's FORGE and FM (a seed the table lacks: no pooled comparison)."""

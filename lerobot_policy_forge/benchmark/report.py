@@ -14,7 +14,7 @@ import numpy as np
 from lerobot_forge.spec import SETTINGS
 
 from .spec import LABELS, TABLES
-from .stats import fmt, one_sided_p
+from .stats import fmt, one_sided_p, sign_test_p
 
 TITLES = {"main": "Table 1: unseen-tool success, 4-to-3 (hammer, tobject, pickaxe, mustard -> scoop, shoe, book)",
           "representation": "Table 2: the condition of the execution policy (FM + ...), unseen tools",
@@ -366,6 +366,76 @@ def other_builds_markdown(main: dict, results_dir: Path) -> str:
     return "\n".join(parts)
 
 
+def across_builds(results_dir: Path, main: dict) -> list[dict]:
+    """Every build of Table 1 in RESULTS_DIR with FORGE and FM trained on two or more common seeds at the main
+    table's budget, one entry per build (its first file of `benchmark_main.json`, the tables kept as
+    `benchmark_main_build_HASH.json`, then the other `benchmark_main_*.json`): the file, the table and those seeds."""
+    steps = main["budget"]["steps"]
+    found, seen = [], set()
+    rest = sorted(Path(results_dir).glob("benchmark_main_*.json"),
+                  key=lambda f: (not f.name.startswith("benchmark_main_build_"), f.name))
+    for f in [Path(results_dir) / "benchmark_main.json", *rest]:
+        if not f.exists():
+            continue
+        t = json.loads(f.read_text())
+        m, h = t.get("methods", {}), build_hash(t)
+        if not {"forge", "fm"} <= set(m) or t["budget"]["steps"] != steps or h is None or h in seen:
+            continue
+        seeds = sorted(set(m["forge"].get("seeds", {})) & set(m["fm"].get("seeds", {})))
+        if len(seeds) >= 2:
+            seen.add(h)
+            found.append({"file": f.name, "table": t, "seeds": seeds})
+    return found
+
+
+def across_builds_markdown(results_dir: Path, main: dict) -> str:
+    """H1's FM half build by build, and over all builds: pooled rollouts, and a sign test on the training
+    runs (one FORGE-minus-FM difference per build and seed), which counts the spread between runs and
+    builds that the rollout-level z-test leaves out."""
+    found = across_builds(results_dir, main)
+    if len(found) < 2:
+        return ""
+    lines = [f"### H1 across builds: FORGE against FM, {main['budget']['steps']} steps\n",
+             "The same command builds other demonstrations on another CPU (docs/dataset.md), so each build is "
+             "another draw of the training data; every build here with FORGE and FM trained on the same seeds at "
+             "this budget, 30 rollouts per unseen tool x setting per seed, at the last checkpoint (and at the one "
+             "chosen on the training tools where the run chose: `--validate-episodes`). p: one-sided "
+             "two-proportion z-test that FORGE is higher.\n",
+             "| build | file | FORGE's System 2 | FORGE, last | FM, last | FORGE - FM | p | per seed, FORGE - FM "
+             "(of 270) | FORGE, chosen | p (vs FM chosen) |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    diffs, tot = [], {"forge": [0, 0], "fm": [0, 0]}
+    for e in found:
+        t, seeds = e["table"], e["seeds"]
+        k = {n: sum(t["methods"][n]["seeds"][s]["successes"] for s in seeds) for n in ("forge", "fm")}
+        n = {x: sum(t["methods"][x]["seeds"][s]["n"] for s in seeds) for x in ("forge", "fm")}
+        for x in tot:
+            tot[x][0] += k[x]
+            tot[x][1] += n[x]
+        d = [t["methods"]["forge"]["seeds"][s]["successes"] - t["methods"]["fm"]["seeds"][s]["successes"]
+             for s in seeds]
+        diffs += d
+        s2 = t["methods"]["forge"].get("system2") or budget_system2(t, "forge")
+        ch = {x: t["methods"][x].get("chosen") for x in ("forge", "fm")}
+        chosen = (f"{fmt(ch['forge']['overall']['successes'], ch['forge']['overall']['n'])} | "
+                  f"{p_text(one_sided_p(ch['forge']['overall']['successes'], ch['forge']['overall']['n'], ch['fm']['overall']['successes'], ch['fm']['overall']['n']))}"
+                  if all(ch.values()) else "-- | --")
+        lines.append(f"| {build_hash(t)} | {e['file']} | {system2_label(s2) if s2 else 'not recorded'} | "
+                     f"{fmt(k['forge'], n['forge'])} | {fmt(k['fm'], n['fm'])} | "
+                     f"{k['forge'] / n['forge'] - k['fm'] / n['fm']:+.3f} | "
+                     f"{p_text(one_sided_p(k['forge'], n['forge'], k['fm'], n['fm']))} | "
+                     f"{', '.join(f'{x:+d}' for x in d)} | {chosen} |")
+    wins, losses = sum(x > 0 for x in diffs), sum(x < 0 for x in diffs)
+    (kf, nf), (km, nm) = tot["forge"], tot["fm"]
+    lines.append(f"\nOver the {len(found)} builds, last checkpoints: FORGE {fmt(kf, nf)} against FM {fmt(km, nm)} "
+                 f"({p_clause(one_sided_p(kf, nf, km, nm))}, rollouts pooled); FORGE ahead in {wins} of the "
+                 f"{len(diffs)} training runs (build x seed), behind in {losses}"
+                 + (f", level in {len(diffs) - wins - losses}" if len(diffs) - wins - losses else "")
+                 + f" (sign test {p_clause(sign_test_p(wins, losses))}). The builds' System 2 and checkpoint "
+                 "choice differ as the columns say: a build's row reads against its own FM only.\n")
+    return "\n".join(lines)
+
+
 def planner_variants(tables: list[dict]) -> str:
     """System 2 trained other ways (benchmark_planner_*.json beside benchmark_planner.json, e.g. from
     forge-benchmark --table planner --keypoint-history relative --results-dir ...), side by side at their
@@ -537,6 +607,7 @@ def write_report(results_dir: Path, docs: Path, figure: Path) -> None:
                          + "\n")
         parts.append(chosen_markdown(t, "this table", own_file=False))
         if name == "main":
+            parts.append(across_builds_markdown(results_dir, t))
             parts.append(other_builds_markdown(t, results_dir))
         session = Path(results_dir) / "one_session.json"
         if name == "main" and session.exists():

@@ -36,3 +36,9 @@ def one_sided_p(k1: int, n1: int, k2: int, n2: int) -> float:
         return 1.0
     z = (k1 / n1 - k2 / n2) / se
     return 0.5 * math.erfc(z / math.sqrt(2))
+
+
+def sign_test_p(wins: int, losses: int) -> float:
+    """Exact one-sided sign test: P(at least `wins` of `wins + losses` fair coin flips), ties left out."""
+    n = wins + losses
+    return sum(math.comb(n, k) for k in range(wins, n + 1)) / 2 ** n if n else 1.0
