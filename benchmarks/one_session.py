@@ -81,6 +81,16 @@ def rates(table: dict) -> dict:
     return out
 
 
+def seed_same(a: dict, b: dict | None, seed: str) -> bool:
+    """One training seed of one row (rates()' entries) as the reference has it: its last checkpoint's rate and,
+    where both chose checkpoints, the step chosen and the rate there."""
+    if b is None or a["seeds"].get(seed) != b["seeds"].get(seed):
+        return False
+    if "chosen" in a and "chosen" in b:
+        return all(a["chosen"][k].get(seed) == b["chosen"][k].get(seed) for k in ("seeds", "steps"))
+    return True
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--log", type=Path, required=True, help="benchmarks/one_session.sh's log")
@@ -105,6 +115,8 @@ def main() -> None:
              if ROW.match(k)}
     mine, theirs = rates(table), rates(ref)
     same = {name: mine[name] == theirs.get(name) for name in mine}
+    seeds_same = {name: {seed: seed_same(mine[name], theirs.get(name), seed) for seed in mine[name]["seeds"]}
+                  for name in mine}
     out = {
         "command": "bash benchmarks/one_session.sh LOG && python benchmarks/one_session.py --log LOG",
         "python_machine": platform.machine(), **wall, "note": args.note,
@@ -114,6 +126,7 @@ def main() -> None:
         "dataset_same_as_reference": table["dataset"]["sha256"] == ref["dataset"]["sha256"],
         "reference_commit": ref["commit"], "reference_file": ref["file"],
         "rates": mine, "reference_rates": {k: theirs.get(k) for k in mine}, "rates_same_as_reference": same,
+        "seeds_same_as_reference": seeds_same,
         "fits_session_3h": wall["total_s"] <= SESSION_S, "within_aim_2_5h": wall["total_s"] <= AIM_S,
         "budget": table["budget"],
     }
@@ -125,7 +138,7 @@ def main() -> None:
     print(f"dataset {'the same bytes as' if out['dataset_same_as_reference'] else 'DIFFERENT from'} the reference build")
     for k in mine:
         print(f"{k:16s} {mine[k]['overall']:>8s} seeds {mine[k]['seeds']}  reference {theirs.get(k)}  "
-              f"{'same' if same[k] else 'differs'}")
+              f"{'same' if same[k] else 'differs'} (seed by seed: {seeds_same[k]})")
         if "chosen" in mine[k]:
             print(f"{'':16s} chosen {mine[k]['chosen']['overall']} at steps {mine[k]['chosen']['steps']}")
     print(f"fits a 3-hour session: {out['fits_session_3h']}; within 2.5 h: {out['within_aim_2_5h']}")

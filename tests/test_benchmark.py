@@ -685,3 +685,8 @@ def test_the_one_session_paragraph_says_whether_the_timed_run_chose_checkpoints(
     with_rates = one_session_markdown({**timed, "rates": {**timed["rates"], **picked}, "reference_file": "x.json"})
     assert "at the checkpoints validation chose: forge 304/810 (steps 2000, 4000)" in with_rates
     assert "(`x.json`)" in with_rates
+    by_seed = {"forge": {"1000": False, "1001": True, "1002": True}, "fm": {"1000": True, "1001": True, "1002": True}}
+    differed = one_session_markdown({**timed, "rates_same_as_reference": {"forge": False, "fm": True},
+                                     "seeds_same_as_reference": by_seed})
+    assert "the rates differed on seed 1000, the same on 1001, 1002 (" in differed
+    assert "the rates were the same (" in one_session_markdown({**timed, "seeds_same_as_reference": by_seed})

@@ -487,6 +487,11 @@ def one_session_markdown(o: dict) -> str:
     h = lambda sec: f"{sec / 3600:.2f} h"  # noqa: E731
     train = ", ".join(f"{k} {v / 60:.0f}" for k, v in o["training_wall_s"].items())
     same = all(o["rates_same_as_reference"].values())
+    by_seed = o.get("seeds_same_as_reference")  # {row: {seed: same}}, from a one_session.py that records it
+    seeds = sorted({s for row in (by_seed or {}).values() for s in row})
+    alike = [s for s in seeds if all(row.get(s) for row in by_seed.values())]
+    which = (f" on seed{'s' if len(seeds) - len(alike) > 1 else ''} {', '.join(s for s in seeds if s not in alike)}"
+             + (f", the same on {', '.join(alike)}" if alike else "") if by_seed and not same else "")
     note = f"; {o['note']}" if o.get("note") else ""
     b = o.get("budget", {})
     picked = {k: v["chosen"] for k, v in o["rates"].items() if v.get("chosen")}
@@ -505,7 +510,7 @@ def one_session_markdown(o: dict) -> str:
             f"{'inside' if o['fits_session_3h'] else 'outside'} a 3-hour session. The build (content hash "
             f"`{o['dataset_sha256'][:8]}`) "
             f"{'held the same bytes as' if o['dataset_same_as_reference'] else 'differed from'} the one committed "
-            f"at {o['reference_commit'][:7]}{where}; the rates {'were the same' if same else 'differed'} "
+            f"at {o['reference_commit'][:7]}{where}; the rates {'were the same' if same else 'differed'}{which} "
             f"({', '.join(f'{k} {v['overall']}' for k, v in o['rates'].items())}; committed then: "
             f"{', '.join(f'{k} {v['overall']}' for k, v in o['reference_rates'].items() if v)}){chosen}. "
             f"`python benchmarks/one_session.py --log LOG` writes `benchmarks/results/one_session.json`.\n")
