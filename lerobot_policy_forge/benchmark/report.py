@@ -398,35 +398,31 @@ def across_builds_markdown(results_dir: Path, main: dict) -> str:
     lines = [f"### H1 across builds: FORGE against FM, {main['budget']['steps']} steps\n",
              "The same command builds other demonstrations on another CPU (docs/dataset.md), so each build is "
              "another draw of the training data; every build here with FORGE and FM trained on the same seeds at "
-             "this budget, 30 rollouts per unseen tool x setting per seed, at the last checkpoint (and at the one "
-             "chosen on the training tools where the run chose: `--validate-episodes`). p: one-sided "
+             f"this budget, {main.get('episodes_per_setting', 30)} rollouts per unseen tool x setting per seed, at the "
+             "last checkpoint (and at the one chosen on the training tools where the run chose: "
+             "`--validate-episodes`). p: one-sided "
              "two-proportion z-test that FORGE is higher.\n",
              "| build | file | FORGE's System 2 | FORGE, last | FM, last | FORGE - FM | p | per seed, FORGE - FM "
-             "(of 270) | FORGE, chosen | p (vs FM chosen) |",
+             "(successes) | FORGE, chosen | p (vs FM chosen) |",
              "|---|---|---|---|---|---|---|---|---|---|"]
-    diffs, tot = [], {"forge": [0, 0], "fm": [0, 0]}
+    diffs, sums = [], []
     for e in found:
         t, seeds = e["table"], e["seeds"]
-        k = {n: sum(t["methods"][n]["seeds"][s]["successes"] for s in seeds) for n in ("forge", "fm")}
-        n = {x: sum(t["methods"][x]["seeds"][s]["n"] for s in seeds) for x in ("forge", "fm")}
-        for x in tot:
-            tot[x][0] += k[x]
-            tot[x][1] += n[x]
-        d = [t["methods"]["forge"]["seeds"][s]["successes"] - t["methods"]["fm"]["seeds"][s]["successes"]
-             for s in seeds]
+        per_seed = {x: [t["methods"][x]["seeds"][s] for s in seeds] for x in ("forge", "fm")}
+        (kf, nf), (km, nm) = ((sum(r["successes"] for r in rs), sum(r["n"] for r in rs)) for rs in per_seed.values())
+        sums.append((kf, nf, km, nm))
+        d = [a["successes"] - b["successes"] for a, b in zip(per_seed["forge"], per_seed["fm"], strict=True)]
         diffs += d
         s2 = t["methods"]["forge"].get("system2") or budget_system2(t, "forge")
-        ch = {x: t["methods"][x].get("chosen") for x in ("forge", "fm")}
-        chosen = (f"{fmt(ch['forge']['overall']['successes'], ch['forge']['overall']['n'])} | "
-                  f"{p_text(one_sided_p(ch['forge']['overall']['successes'], ch['forge']['overall']['n'], ch['fm']['overall']['successes'], ch['fm']['overall']['n']))}"
-                  if all(ch.values()) else "-- | --")
+        cf, cm = (t["methods"][x].get("chosen", {}).get("overall") for x in ("forge", "fm"))
+        chosen = "-- | --"
+        if cf and cm:
+            chosen = f"{fmt(cf['successes'], cf['n'])} | {p_text(one_sided_p(cf['successes'], cf['n'], cm['successes'], cm['n']))}"
         lines.append(f"| {build_hash(t)} | {e['file']} | {system2_label(s2) if s2 else 'not recorded'} | "
-                     f"{fmt(k['forge'], n['forge'])} | {fmt(k['fm'], n['fm'])} | "
-                     f"{k['forge'] / n['forge'] - k['fm'] / n['fm']:+.3f} | "
-                     f"{p_text(one_sided_p(k['forge'], n['forge'], k['fm'], n['fm']))} | "
+                     f"{fmt(kf, nf)} | {fmt(km, nm)} | {kf / nf - km / nm:+.3f} | {p_text(one_sided_p(kf, nf, km, nm))} | "
                      f"{', '.join(f'{x:+d}' for x in d)} | {chosen} |")
     wins, losses = sum(x > 0 for x in diffs), sum(x < 0 for x in diffs)
-    (kf, nf), (km, nm) = tot["forge"], tot["fm"]
+    kf, nf, km, nm = (sum(column) for column in zip(*sums, strict=True))
     lines.append(f"\nOver the {len(found)} builds, last checkpoints: FORGE {fmt(kf, nf)} against FM {fmt(km, nm)} "
                  f"({p_clause(one_sided_p(kf, nf, km, nm))}, rollouts pooled); FORGE ahead in {wins} of the "
                  f"{len(diffs)} training runs (build x seed), behind in {losses}"
@@ -490,8 +486,10 @@ def one_session_markdown(o: dict) -> str:
     by_seed = o.get("seeds_same_as_reference")  # {row: {seed: same}}, from a one_session.py that records it
     seeds = sorted({s for row in (by_seed or {}).values() for s in row})
     alike = [s for s in seeds if all(row.get(s) for row in by_seed.values())]
-    which = (f" on seed{'s' if len(seeds) - len(alike) > 1 else ''} {', '.join(s for s in seeds if s not in alike)}"
-             + (f", the same on {', '.join(alike)}" if alike else "") if by_seed and not same else "")
+    unlike = [s for s in seeds if s not in alike]
+    which = ""
+    if by_seed and not same:
+        which = f" on seed{'s' * (len(unlike) > 1)} {', '.join(unlike)}" + (f", the same on {', '.join(alike)}" if alike else "")
     note = f"; {o['note']}" if o.get("note") else ""
     b = o.get("budget", {})
     picked = {k: v["chosen"] for k, v in o["rates"].items() if v.get("chosen")}
