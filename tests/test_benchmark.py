@@ -677,16 +677,18 @@ def test_the_one_session_paragraph_says_whether_the_timed_run_chose_checkpoints(
     timed = json.loads((Path(__file__).parents[1] / "benchmarks/results/one_session.json").read_text())
     without = one_session_markdown({**timed, "budget": {**timed["budget"], "validate_episodes": None}})
     assert "without checkpoint choice" in without and "4000 steps, seeds 1000, 1001, 1002" in without
-    chosen = one_session_markdown({**timed, "budget": {**timed["budget"], "validate_episodes": 10}})
+    plain = {k: {kk: vv for kk, vv in v.items() if kk != "chosen"} for k, v in timed["rates"].items()}
+    chosen = one_session_markdown({**timed, "rates": plain, "budget": {**timed["budget"], "validate_episodes": 10}})
     assert "with checkpoint choice (`--validate-episodes 10`)" in chosen
     assert "validation chose" not in chosen  # a run without chosen rates names none
-    picked = {"forge": {**timed["rates"]["forge"], "chosen": {"overall": "304/810", "steps": {"1000": 2000, "1001": 4000},
-                                                               "seeds": {}}}}
-    with_rates = one_session_markdown({**timed, "rates": {**timed["rates"], **picked}, "reference_file": "x.json"})
+    picked = {"forge": {**plain["forge"], "chosen": {"overall": "304/810", "steps": {"1000": 2000, "1001": 4000},
+                                                      "seeds": {}}}}
+    with_rates = one_session_markdown({**timed, "rates": {**plain, **picked}, "reference_file": "x.json"})
     assert "at the checkpoints validation chose: forge 304/810 (steps 2000, 4000)" in with_rates
     assert "(`x.json`)" in with_rates
     by_seed = {"forge": {"1000": False, "1001": True, "1002": True}, "fm": {"1000": True, "1001": True, "1002": True}}
     differed = one_session_markdown({**timed, "rates_same_as_reference": {"forge": False, "fm": True},
                                      "seeds_same_as_reference": by_seed})
     assert "the rates differed on seed 1000, the same on 1001, 1002 (" in differed
-    assert "the rates were the same (" in one_session_markdown({**timed, "seeds_same_as_reference": by_seed})
+    assert "the rates were the same (" in one_session_markdown({**timed, "seeds_same_as_reference": by_seed,
+                                                                 "rates_same_as_reference": {"forge": True, "fm": True}})
