@@ -67,17 +67,17 @@ def committed(results: Path) -> dict:
 
 
 def rates(table: dict) -> dict:
+    def counts(row: dict) -> dict:  # a row's (or its chosen checkpoints') rates as "k/n", pooled and per seed
+        frac = lambda r: f"{r['successes']}/{r['n']}"  # noqa: E731
+        return {"overall": frac(row["overall"]), "seeds": {s: frac(v) for s, v in row.get("seeds", {}).items()}}
+
     out = {}
     for name, m in table["methods"].items():
         if not ROW.match(name):
             continue
-        o = m["overall"]
-        out[name] = {"overall": f"{o['successes']}/{o['n']}",
-                     "seeds": {s: f"{v['successes']}/{v['n']}" for s, v in m.get("seeds", {}).items()}}
+        out[name] = counts(m)
         if "chosen" in m:  # --validate-episodes: the rates at the checkpoint each seed's validation chose
-            c = m["chosen"]
-            out[name]["chosen"] = {"overall": f"{c['overall']['successes']}/{c['overall']['n']}", "steps": c["steps"],
-                                   "seeds": {s: f"{v['successes']}/{v['n']}" for s, v in c["seeds"].items()}}
+            out[name]["chosen"] = {**counts(m["chosen"]), "steps": m["chosen"]["steps"]}
     return out
 
 
