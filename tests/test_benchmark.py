@@ -443,6 +443,61 @@ def test_rows_of_another_system_2_merge_with_their_own_label(tmp_path):
     assert list(merge_rows(built, {**new, "dataset": {"sha256": "bbbb"}}, tmp_path)["methods"]) == ["forge"]
 
 
+def test_a_later_session_adds_training_seeds_to_a_row(tmp_path, capsys):
+    """A row run on seed 1000 in one session and on 1001, 1002 in another (same build, budget, rollouts) is
+    pooled seed by seed: cut out of the committed three-seed table and merged back, it is that table's row
+    again (rates, per-seed rates, chosen checkpoints and their validation curves), with the first seed's
+    learning curve; a rerun of a seed, or other rollouts, replaces the row and says which seeds it drops."""
+    from lerobot_policy_forge.benchmark.report import chosen_markdown
+    from lerobot_policy_forge.benchmark.results import summarise
+    from lerobot_policy_forge.benchmark.runner import merge_rows
+
+    whole = json.loads((Path(__file__).parents[1] / "benchmarks/results/benchmark_main_one_session_build_8a27d4ff.json").read_text())
+    cell_block = 9  # 3 tools x 3 settings per seed, seed after seed
+
+    def part(seeds: list[str]) -> dict:
+        idx = [list(whole["budget"]["seeds"]).index(int(s)) for s in seeds]
+        rows = {}
+        for name, row in whole["methods"].items():
+            c = row["chosen"]
+            pick = lambda cs: [x for i in idx for x in cs[i * cell_block:(i + 1) * cell_block]]  # noqa: E731
+            rows[name] = {**row, **summarise(pick(row["results"])), "seeds": {s: row["seeds"][s] for s in seeds},
+                          "curve": {**row["curve"], "first_seed": seeds[0]},
+                          "chosen": {**c, **summarise(pick(c["results"])), "seeds": {s: c["seeds"][s] for s in seeds},
+                                     "steps": {s: c["steps"][s] for s in seeds},
+                                     "validation": {**c["validation"],
+                                                    "points": {s: c["validation"]["points"][s] for s in seeds}}}}
+        return {**whole, "budget": {**whole["budget"], "seeds": [int(s) for s in seeds]}, "methods": rows,
+                "training": {f"fm_{s}": {} for s in seeds}, "evaluation": {}, "wall": {}}
+
+    early, late = part(["1000"]), part(["1001", "1002"])
+    assert early["methods"]["fm"]["overall"]["successes"] == 75  # one seed's rollouts, not the pool's
+    merged = merge_rows(early, late, tmp_path)
+    assert "seeds 1000, 1001, 1002 pooled" in capsys.readouterr().out
+    assert merged["budget"]["seeds"] == [1000, 1001, 1002] and set(merged["training"]) == {"fm_1000", "fm_1001", "fm_1002"}
+    for name, row in whole["methods"].items():
+        got = merged["methods"][name]
+        for key in ("overall", "per_tool", "seeds"):
+            assert got[key] == row[key], (name, key)
+            assert got["chosen"][key] == row["chosen"][key], (name, "chosen", key)
+        assert list(got["seeds"]) == ["1000", "1001", "1002"]
+        assert got["chosen"]["steps"] == row["chosen"]["steps"]
+        assert got["chosen"]["validation"] == row["chosen"]["validation"]
+        assert got["curve"]["first_seed"] == "1000"  # the curve is the first seed's, whichever came later
+    assert merge_rows(late, early, tmp_path)["methods"]["forge"]["curve"]["first_seed"] == "1000"
+    assert chosen_markdown(merged, "rows.json") == chosen_markdown(whole, "rows.json")
+    # a rerun of seed 1001 with 1000: the row is the new run's alone, and the seed it drops is named
+    rerun = part(["1000", "1001"])
+    t = merge_rows(late, rerun, tmp_path)
+    assert list(t["methods"]["fm"]["seeds"]) == ["1000", "1001"] and "seeds 1002 are replaced" in capsys.readouterr().out
+    # other test rollouts: not pooled
+    other = {**late, "episodes_per_setting": 10}
+    assert list(merge_rows(early, other, tmp_path)["methods"]["fm"]["seeds"]) == ["1001", "1002"]
+    assert "other rollouts" in capsys.readouterr().out
+    # another batch size is another budget: the earlier rows are not kept beside it
+    assert merge_rows(early, {**late, "budget": {**late["budget"], "batch_size": 32}}, tmp_path)["budget"]["seeds"] == [1001, 1002]
+
+
 def test_a_table_of_another_build_is_kept_beside_the_new_one(tmp_path):
     """Rows of a new build replace Table 1, and the old build's table moves to benchmark_main_build_HASH.json;
     the page shows it as its own table, and a FORGE row retrained on that build is set beside that table,

@@ -66,7 +66,9 @@ def parse_args(argv=None):
                    help="a table, 'planner' (System 2's plans; needs --planner-dataset) or 'all' (planner included "
                         "when --planner-dataset is given)")
     p.add_argument("--preset", default="cpu", choices=["cpu", "paper"])
-    p.add_argument("--methods", default=None, help="comma list: only these rows (default: the table's)")
+    p.add_argument("--methods", default=None,
+                   help="comma list: only these rows (default: the table's), merged into the table's JSON "
+                        "(a row on other --seeds pooled with its earlier seeds)")
     p.add_argument("--episodes-per-setting", type=int, default=30)
     p.add_argument("--steps", type=int, default=None,
                    help="every action policy's steps (default: the preset's stage-2 steps)")

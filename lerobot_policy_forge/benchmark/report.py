@@ -60,7 +60,8 @@ last checkpoint (`--save-freq`), a killed evaluation is redone for that tool onl
 finished benchmark only rewrites the tables. Other options: `--table
 main|representation|diversity|tracking|planner|all`, `--methods` (a subset of rows, merged into the
 table's JSON when the action policies' budget and the build match; a row that acted on System 2's plans
-names the System 2 it had; a table of another build is kept as `benchmark_TABLE_build_HASH.json`), `--preset cpu|paper`, `--stage1-steps` (System 2's, twice
+names the System 2 it had; a row run again on other `--seeds` with the same rollouts is pooled with its
+earlier seeds, so that later sessions add seeds; a table of another build is kept as `benchmark_TABLE_build_HASH.json`), `--preset cpu|paper`, `--stage1-steps` (System 2's, twice
 `--steps` by default as the paper's 240k vs 120k), `--planner-dataset` (held-out episodes for the
 planner table), `--keypoint-history`, `--keypoint-shift` and `--keypoint-steps` (System 2's history
 input, training augmentation, default 8 px, and sampling steps, default the policy's 1; docs/policy.md), `--batch-size`, `--eval-seed` (1000; the builder's seeds are >= 100000, so

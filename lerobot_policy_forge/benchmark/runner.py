@@ -131,16 +131,59 @@ def archive_of(old: dict, new: dict, results_dir: Path, table: str) -> Path | No
     return Path(results_dir) / f"benchmark_{table}_build_{had[:8]}.json"
 
 
+def protocol(t: dict) -> tuple:
+    """What a row's rates were measured with besides its training seeds: the test and validation rollouts
+    (how many, from which seed) and the learning curve's checkpoints."""
+    b = t.get("budget", {})
+    return (t.get("episodes_per_setting"), t.get("eval_seed"), b.get("validate_episodes"), b.get("validate_seed"),
+            b.get("curve_steps"), b.get("curve_episodes"))
+
+
+def merge_seeds(a: dict, b: dict) -> dict:
+    """One method's row from two invocations on disjoint training seeds (same build, budget and protocol):
+    the rollouts pooled, the seeds side by side, and the learning curve of the first seed (the one it is
+    drawn for); at the chosen checkpoints likewise, with every seed's validation curve and choice."""
+    if min(map(int, b["seeds"])) < min(map(int, a["seeds"])):
+        a, b = b, a
+    by_seed = lambda d: dict(sorted(d.items(), key=lambda kv: int(kv[0])))  # noqa: E731
+    row = {**b, **a, **summarise(a["results"] + b["results"]), "seeds": by_seed({**a["seeds"], **b["seeds"]})}
+    if "chosen" in a:
+        ca, cb = a["chosen"], b["chosen"]
+        row["chosen"] = {**ca, **summarise(ca["results"] + cb["results"]),
+                         "seeds": by_seed({**ca["seeds"], **cb["seeds"]}),
+                         "steps": by_seed({**ca["steps"], **cb["steps"]}),
+                         "validation": {**ca["validation"],
+                                        "points": by_seed({**ca["validation"]["points"], **cb["validation"]["points"]})}}
+    return row
+
+
+def seeds_mergeable(a: dict, b: dict, old: dict, new: dict) -> str | None:
+    """Why two rows of one method cannot be pooled seed by seed (None: they can)."""
+    if set(a.get("seeds", {})) & set(b.get("seeds", {})) or not a.get("seeds") or not b.get("seeds"):
+        return "training seeds in common"
+    if protocol(old) != protocol(new):
+        return "other rollouts (test or validation episodes, seeds, or curve checkpoints)"
+    if a.get("system2") != b.get("system2"):
+        return "another System 2"
+    if ("chosen" in a) != ("chosen" in b) or ("chosen" in a and {k: v for k, v in a["chosen"]["validation"].items()
+                                                                   if k != "points"} !=
+                                              {k: v for k, v in b["chosen"]["validation"].items() if k != "points"}):
+        return "another checkpoint choice"
+    return None
+
+
 def merge_rows(old: dict, new: dict, out: Path) -> dict:
     """`new`'s rows over `old`'s (a table's JSON) when both were trained on the same build (content hash) at
-    the same action-policy budget, preset and config version; else `new` alone, saying which rows it drops.
-    System 2's settings (--keypoint-history, -shift, -steps) need not match: each row that acted on System
-    2's plans carries its own in `system2`, and an old row without it is given its table's (a table's JSON
-    before the field: sampled in 10 steps)."""
+    the same action-policy budget (steps, batch), preset and config version; else `new` alone, saying which
+    rows it drops. A method in both, trained on other seeds with the same rollouts, is pooled seed by seed
+    (`merge_seeds`: a later session adds seeds to a row); on the same seeds (a rerun) or another protocol,
+    the new row replaces the old, saying so. System 2's settings (--keypoint-history, -shift, -steps) need
+    not match across rows: each row that acted on System 2's plans carries its own in `system2`, and an old
+    row without it is given its table's (a table's JSON before the field: sampled in 10 steps)."""
     ob, nb = old.get("budget", {}), new["budget"]
     why = None
-    if (ob.get("steps"), ob.get("stage1_steps"), old.get("preset"), old.get("config_version")) != \
-            (nb.get("steps"), nb.get("stage1_steps"), new.get("preset"), new.get("config_version")):
+    if (ob.get("steps"), ob.get("stage1_steps"), ob.get("batch_size"), old.get("preset"), old.get("config_version")) != \
+            (nb.get("steps"), nb.get("stage1_steps"), nb.get("batch_size"), new.get("preset"), new.get("config_version")):
         why = "another budget"
     elif old.get("dataset", {}).get("sha256") != new.get("dataset", {}).get("sha256"):
         # the builder's MPPI demonstrations differ in the last bits from one CPU to another (docs/dataset.md):
@@ -153,18 +196,27 @@ def merge_rows(old: dict, new: dict, out: Path) -> dict:
             print(f"note: the table's rows {', '.join(dropped)} were trained on {why}: not merged into it", flush=True)
         return new
     all_methods, all_runs = methods(out), runs(out, new.get("preset", "cpu"))
-    kept = {}
+    kept, rows = {}, dict(new["methods"])
     for k, v in old["methods"].items():
-        if k in new["methods"]:
-            continue
         run = all_methods[k].run if k in all_methods else None
         if "system2" not in v and run in all_runs and all_runs[run].needs:
             v = {**v, "system2": {"keypoint_history": ob.get("keypoint_history", "absolute"),
                                   "keypoint_shift": ob.get("keypoint_shift", 0), "stage1_steps": ob.get("stage1_steps"),
                                   "steps": v.get("system2_steps", 10)}}
-        kept[k] = v
-    merged = {**new, "methods": {**kept, **new["methods"]}, "training": {**old.get("training", {}), **new["training"]},
+        if k not in rows:
+            kept[k] = v
+            continue
+        why_not = seeds_mergeable(v, rows[k], old, new)
+        if why_not is None:
+            rows[k] = merge_seeds(v, rows[k])
+            print(f"note: {k}: seeds {', '.join(rows[k]['seeds'])} pooled (the earlier table's and this run's)", flush=True)
+        elif set(v.get("seeds", {})) - set(rows[k].get("seeds", {})):
+            print(f"note: {k}: the earlier table's seeds {', '.join(sorted(set(v.get('seeds', {})) - set(rows[k].get('seeds', {}))))} "
+                  f"are replaced (this run has {why_not}); rerun them with this run's options to pool them", flush=True)
+    merged = {**new, "methods": {**kept, **rows}, "training": {**old.get("training", {}), **new["training"]},
               "evaluation": {**old.get("evaluation", {}), **new.get("evaluation", {})}}
+    # the seeds the table's runs were trained on, over every invocation whose rows it holds
+    merged["budget"] = {**nb, "seeds": sorted(set(ob.get("seeds", [])) | set(nb.get("seeds", [])))}
     # the wall clock of every row kept, not of this invocation's alone: the old table's intervals, and its
     # runs' files where they are in this --out (a table written before the intervals were kept)
     earlier = old.get("wall", {}).get("intervals", []) + new.get("wall", {}).get("intervals", [])
