@@ -498,6 +498,48 @@ def test_a_later_session_adds_training_seeds_to_a_row(tmp_path, capsys):
     assert merge_rows(early, {**late, "budget": {**late["budget"], "batch_size": 32}}, tmp_path)["budget"]["seeds"] == [1001, 1002]
 
 
+def test_across_budgets_compares_each_method_budget_to_budget_on_common_seeds(tmp_path):
+    """The page's "Across budgets" section: a build where a method was trained at two budgets gets a row per
+    budget (its first file), and a verdict from the rates on the training seeds both budgets share: flat when
+    each lies inside the other's 95 % interval; FORGE at its budget is tested against every other row."""
+    from lerobot_policy_forge.benchmark.report import across_budgets_markdown
+    from lerobot_policy_forge.benchmark.stats import fmt, one_sided_p, rate
+
+    def row(per_seed: dict, step: int) -> dict:
+        k, n = sum(x for x, _ in per_seed.values()), sum(y for _, y in per_seed.values())
+        seeds = {s: rate(x, y) for s, (x, y) in per_seed.items()}
+        return {"overall": rate(k, n), "seeds": seeds,
+                "chosen": {"overall": rate(k, n), "seeds": seeds, "steps": {s: step for s in per_seed},
+                           "validation": {"points": {s: [{"step": step, "successes": 5, "n": 12}] for s in per_seed}}}}
+
+    def table(h: str, steps: int, **rows) -> dict:
+        return {"table": "main", "dataset": {"sha256": h * 8}, "budget": {"steps": steps}, "methods": rows}
+
+    def write(name: str, t: dict) -> None:
+        (tmp_path / name).write_text(json.dumps(t))
+
+    write("benchmark_main.json", table("a", 4000, forge=row({"1": (80, 270), "2": (70, 270)}, 2000),
+                                       fm=row({"1": (60, 270), "2": (72, 270)}, 4000)))
+    write("benchmark_main_fm8000.json", table("a", 8000, fm=row({"1": (120, 270), "3": (10, 270)}, 8000)))
+    write("benchmark_main_later.json", table("a", 8000, fm=row({"1": (61, 270)}, 8000)))  # not the first file
+    write("benchmark_main_build_bbbbbbbb.json", table("b", 4000, fm=row({"1": (60, 270)}, 4000)))  # one budget
+    page = across_budgets_markdown(tmp_path)
+    assert "build `aaaaaaaa`" in page and "bbbbbbbb" not in page
+    assert "| FM | 8000 | benchmark_main_fm8000.json | 1, 3 | 130/540" in page
+    assert "4000 -> 8000 steps (seed 1): 60/270 -> 120/270, higher beyond it: **changed with the budget**" in page
+    assert f"FM at 8000 steps 130/540 (p = {one_sided_p(150, 540, 130, 540):.3f})" in page
+    assert f"FM at 4000 steps 132/540 (p = {one_sided_p(150, 540, 132, 540):.3f})" in page
+    assert f"| FORGE | 4000 | benchmark_main.json | 1, 2 | {fmt(150, 540)} | {fmt(150, 540)} (2000, 2000) |" in page
+    assert "2000: 10/24" in page  # validation pooled over the seeds
+    write("benchmark_main_fm8000.json", table("a", 8000, fm=row({"1": (66, 270), "3": (10, 270)}, 8000)))
+    assert "60/270 -> 66/270, inside each other's 95 % interval: **flat across budgets**" in across_budgets_markdown(tmp_path)
+    write("benchmark_main_fm8000.json", table("a", 8000, fm=row({"3": (10, 270)}, 8000)))
+    assert "no training seed in common: **not judged" in across_budgets_markdown(tmp_path).replace("\n", " ")
+    (tmp_path / "benchmark_main_fm8000.json").unlink()
+    (tmp_path / "benchmark_main_later.json").unlink()
+    assert across_budgets_markdown(tmp_path) == ""  # every method at one budget: no section
+
+
 def test_a_table_of_another_build_is_kept_beside_the_new_one(tmp_path):
     """Rows of a new build replace Table 1, and the old build's table moves to benchmark_main_build_HASH.json;
     the page shows it as its own table, and a FORGE row retrained on that build is set beside that table,

@@ -33,6 +33,11 @@ def loss_flattened(log: Path) -> dict:
             "window_steps": [int(steps[-2 * k]), int(steps[-1])]}
 
 
+def inside_each_other(a: dict, b: dict) -> bool:
+    """Two rates ({rate, ci95}) each inside the other's 95 % interval: the curve's test of having settled."""
+    return bool(a["ci95"][0] <= b["rate"] <= a["ci95"][1] and b["ci95"][0] <= a["rate"] <= b["ci95"][1])
+
+
 def learning_curve(points: dict[int, list[dict]], log: Path) -> dict:
     """points: step -> that checkpoint's evaluation cells ({tool, setting, n, successes})."""
     curve = []
@@ -45,8 +50,8 @@ def learning_curve(points: dict[int, list[dict]], log: Path) -> dict:
         out["verdict"] = "one checkpoint: no curve"
         return out
     a, b = curve[-2], curve[-1]
-    inside = a["ci95"][0] <= b["rate"] <= a["ci95"][1] and b["ci95"][0] <= a["rate"] <= b["ci95"][1]
-    out["last_two_inside"] = bool(inside)
+    inside = inside_each_other(a, b)
+    out["last_two_inside"] = inside
     if not inside:
         out["verdict"] = "still rising" if b["rate"] > a["rate"] else "still changing (fell)"
     elif loss["flattened"] is False:

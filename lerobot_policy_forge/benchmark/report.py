@@ -14,7 +14,7 @@ import numpy as np
 from lerobot_forge.spec import SETTINGS
 
 from .spec import LABELS, TABLES
-from .stats import fmt, one_sided_p, sign_test_p
+from .stats import fmt, one_sided_p, rate, sign_test_p
 
 TITLES = {"main": "Table 1: unseen-tool success, 4-to-3 (hammer, tobject, pickaxe, mustard -> scoop, shoe, book)",
           "representation": "Table 2: the condition of the execution policy (FM + ...), unseen tools",
@@ -373,12 +373,7 @@ def across_builds(results_dir: Path, main: dict) -> list[dict]:
     `benchmark_main_build_HASH.json`, then the other `benchmark_main_*.json`): the file, the table and those seeds."""
     steps = main["budget"]["steps"]
     found, seen = [], set()
-    rest = sorted(Path(results_dir).glob("benchmark_main_*.json"),
-                  key=lambda f: (not f.name.startswith("benchmark_main_build_"), f.name))
-    for f in [Path(results_dir) / "benchmark_main.json", *rest]:
-        if not f.exists():
-            continue
-        t = json.loads(f.read_text())
+    for f, t in main_tables(results_dir):
         m, h = t.get("methods", {}), build_hash(t)
         if not {"forge", "fm"} <= set(m) or t["budget"]["steps"] != steps or h is None or h in seen:
             continue
@@ -431,6 +426,113 @@ def across_builds_markdown(results_dir: Path, main: dict) -> str:
                  + f" (sign test {p_clause(sign_test_p(wins, losses))}). The builds' System 2 and checkpoint "
                  "choice differ as the columns say: a build's row reads against its own FM only.\n")
     return "\n".join(lines)
+
+
+def main_tables(results_dir: Path) -> list[tuple[Path, dict]]:
+    """Table 1's files in RESULTS_DIR in the page's order of precedence: `benchmark_main.json`, the tables kept as
+    `benchmark_main_build_HASH.json`, then the other `benchmark_main_*.json` by name."""
+    rest = sorted(Path(results_dir).glob("benchmark_main_*.json"),
+                  key=lambda f: (not f.name.startswith("benchmark_main_build_"), f.name))
+    return [(f, json.loads(f.read_text())) for f in [Path(results_dir) / "benchmark_main.json", *rest] if f.exists()]
+
+
+def across_budgets(results_dir: Path) -> dict[str, dict[str, dict[int, dict]]]:
+    """Build -> method -> training steps -> {file, row}: each method's row at every budget it was trained at on
+    a build (its first file in `main_tables`' order), for the builds where some method has two budgets or more."""
+    found: dict[str, dict[str, dict[int, dict]]] = {}
+    for f, t in main_tables(results_dir):
+        h = build_hash(t)
+        if h is None:
+            continue
+        for m, row in t.get("methods", {}).items():
+            if row.get("seeds"):
+                found.setdefault(h, {}).setdefault(m, {}).setdefault(t["budget"]["steps"], {"file": f.name, "row": row})
+    return {h: ms for h, ms in found.items() if any(len(by) > 1 for by in ms.values())}
+
+
+def on_seeds(row: dict, seeds: list[str], chosen: bool = False) -> dict:
+    """A row's rate pooled over some of its training seeds ({successes, n, rate, ci95}), at its last checkpoint
+    or at the one chosen on the training tools."""
+    per = (row["chosen"] if chosen else row)["seeds"]
+    return rate(sum(per[s]["successes"] for s in seeds), sum(per[s]["n"] for s in seeds))
+
+
+def across_budgets_markdown(results_dir: Path) -> str:
+    """Each method's unseen-tool rate at every budget it was trained at on one build, and whether more steps
+    changed it: consecutive budgets compared on their common training seeds, *flat* when the two rates lie
+    inside each other's 95 % interval (the learning curve's test, across runs instead of within one); then
+    FORGE at its smallest budget against every other method at each of its budgets."""
+    from .curves import inside_each_other
+
+    parts = []
+    for h, ms in across_budgets(results_dir).items():
+        lines = [f"### Across budgets: build {h}, unseen tools by training steps\n",
+                 "Every method's rows of this build at each budget it was trained at (one file per budget, the "
+                 "first in the page's order), at the last checkpoint and, where the run chose, at the checkpoint "
+                 "chosen on new scenes of its training tools; validation pooled over the seeds, per checkpoint.\n",
+                 "| method | steps | file | seeds | unseen, last | unseen, chosen (step per seed) | validation, the seeds pooled |",
+                 "|---|---|---|---|---|---|---|"]
+        for m, by in ms.items():
+            for steps, e in sorted(by.items()):
+                r, seeds = e["row"], list(e["row"]["seeds"])
+                o, c = r["overall"], r.get("chosen")
+                chosen = (f"{fmt(c['overall']['successes'], c['overall']['n'])} "
+                          f"({', '.join(str(c['steps'][s]) for s in seeds)})") if c else "--"
+                val = "--"
+                if c:
+                    pts = {}
+                    for s in seeds:
+                        for x in c["validation"]["points"][s]:
+                            k, n = pts.get(x["step"], (0, 0))
+                            pts[x["step"]] = (k + x["successes"], n + x["n"])
+                    val = ", ".join(f"{st}: {k}/{n}" for st, (k, n) in sorted(pts.items()))
+                lines.append(f"| {LABELS.get(m, m)} | {steps} | {e['file']} | {', '.join(seeds)} | "
+                             f"{fmt(o['successes'], o['n'])} | {chosen} | {val} |")
+        lines.append("")
+        for m, by in ms.items():
+            if len(by) < 2:
+                continue
+            steps = sorted(by)
+            said, flat = [], True
+            for a, b in zip(steps, steps[1:]):
+                ra, rb = by[a]["row"], by[b]["row"]
+                common = [s for s in ra["seeds"] if s in rb["seeds"]]
+                if not common:
+                    said.append(f"{a} -> {b}: no training seed in common")
+                    flat = None if flat else flat
+                    continue
+                x, y = on_seeds(ra, common), on_seeds(rb, common)
+                same = inside_each_other(x, y)
+                flat = flat and same
+                said.append(f"{a} -> {b} steps (seed{'s' if len(common) > 1 else ''} {', '.join(common)}): "
+                            f"{x['successes']}/{x['n']} -> {y['successes']}/{y['n']}, "
+                            + ("inside each other's 95 % interval" if same else
+                               ("higher" if y["rate"] > x["rate"] else "lower") + " beyond it"))
+            verdict = {True: "flat across budgets", False: "changed with the budget",
+                       None: "not judged (no common seeds)"}[flat]
+            lines.append(f"- **{LABELS.get(m, m)}**, last checkpoints, budget to budget: {'; '.join(said)}: **{verdict}**.")
+        forge = ms.get("forge")
+        if forge:
+            f_steps = min(forge)
+            fr = forge[f_steps]["row"]
+            ref = fr.get("chosen") or fr
+            which = "the checkpoints chosen on the training tools" if "chosen" in fr else "the last checkpoints"
+            against = []
+            for m, by in ms.items():
+                if m == "forge":
+                    continue
+                for steps, e in sorted(by.items()):
+                    vs = [("", e["row"]["overall"])] + ([("chosen ", e["row"]["chosen"]["overall"])]
+                                                        if "chosen" in e["row"] else [])
+                    k, n = ref["overall"]["successes"], ref["overall"]["n"]
+                    against.append(f"{LABELS.get(m, m)} at {steps} steps " + ", ".join(
+                        f"{w}{o['successes']}/{o['n']} ({p_clause(one_sided_p(k, n, o['successes'], o['n']))})" for w, o in vs))
+            if against:
+                lines.append(f"- FORGE at {f_steps} steps, {which}, {ref['overall']['successes']}/{ref['overall']['n']}, "
+                             f"against each other row at its last checkpoints and at its chosen ones (one-sided "
+                             f"two-proportion z-test that FORGE is higher, all of each row's seeds): {'; '.join(against)}.")
+        parts.append("\n".join(lines) + "\n")
+    return "\n".join(parts)
 
 
 def planner_variants(tables: list[dict]) -> str:
@@ -616,6 +718,8 @@ def write_report(results_dir: Path, docs: Path, figure: Path) -> None:
         session = Path(results_dir) / "one_session.json"
         if name == "main" and session.exists():
             parts.append(one_session_markdown(json.loads(session.read_text())))
+        if name == "main":
+            parts.append(across_budgets_markdown(results_dir))
     speed = Path(results_dir) / "training_speed.json"
     if speed.exists():
         parts.append(budget_markdown(json.loads(speed.read_text()), tables.get("main")))
