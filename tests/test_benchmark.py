@@ -375,6 +375,29 @@ def test_a_system_2_run_of_another_keypoint_history_is_refused(tmp_path):
     check_keypoint_history(Run("fm", "seen", []), run_dir, asked("relative"))
 
 
+def test_a_runs_name_means_one_seed_in_every_invocation_and_a_reused_run_of_another_seed_is_refused(tmp_path):
+    """--seeds 1001,1002 in a later session trains fm_seed1001 and fm_seed1002 beside an earlier session's fm
+    (seed 1000, --train-seed), never a second "fm"; a run in OUT trained with another seed than the one asked
+    of its name is refused, not reported as that seed."""
+    from lerobot_policy_forge.benchmark.cli import parse_args
+    from lerobot_policy_forge.benchmark.runner import check_seed
+    from lerobot_policy_forge.benchmark.spec import BenchmarkError, runs, seeded
+
+    fm = runs(tmp_path, "cpu")["fm"]
+    later = parse_args(["--dataset", str(tmp_path), "--out", str(tmp_path), "--seeds", "1001,1002"])
+    first = parse_args(["--dataset", str(tmp_path), "--out", str(tmp_path), "--seeds", "1000,1001"])
+    assert [(seeded(fm, s, later).name, seeded(fm, s, later).seed) for s in later.seeds] == \
+        [("fm_seed1001", 1001), ("fm_seed1002", 1002)]
+    assert [seeded(fm, s, first).name for s in first.seeds] == ["fm", "fm_seed1001"]
+    saved = tmp_path / "runs" / "fm_seed1001" / "checkpoints" / "last" / "pretrained_model" / "train_config.json"
+    saved.parent.mkdir(parents=True)
+    saved.write_text(json.dumps({"seed": 1001}))
+    check_seed(seeded(fm, 1001, later), saved.parents[3], later)  # the same seed: reused
+    saved.write_text(json.dumps({"seed": 1000}))
+    with pytest.raises(BenchmarkError, match="trained with seed 1000, this benchmark asks for 1001.*use another --out"):
+        check_seed(seeded(fm, 1001, later), saved.parents[3], later)
+
+
 def test_keypoint_steps_reach_every_run_that_acts_on_system_2s_plans_and_a_reused_run_is_checked(tmp_path):
     """--keypoint-steps N samples the plans FORGE and ATM-style act on in N steps; a finished run in OUT
     sampled another way is refused, not relabelled; the rows record how their plans were sampled."""

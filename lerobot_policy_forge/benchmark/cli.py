@@ -99,9 +99,10 @@ def parse_args(argv=None):
                    help="loader workers (default: 0 with forge-train, 1 with lerobot-train)")
     p.add_argument("--device", default="cpu")
     p.add_argument("--seeds", default=None,
-                   help="comma list of training seeds: every action policy is trained once per seed (runs NAME, "
-                        "NAME_seedS), rates per seed and pooled (default: --train-seed)")
-    p.add_argument("--train-seed", type=int, default=1000)
+                   help="comma list of training seeds: every action policy is trained once per seed (run NAME "
+                        "for --train-seed, NAME_seedS for the others), rates per seed and pooled (default: --train-seed)")
+    p.add_argument("--train-seed", type=int, default=1000,
+                   help="System 2's training seed, and the seed whose action-policy runs keep their plain NAME")
     p.add_argument("--curve", default="0.25,0.5",
                    help="learning curve: the fractions of --steps whose checkpoints are evaluated besides the last "
                         "(first seed; --curve-episodes each); '' for none")

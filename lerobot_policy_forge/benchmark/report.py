@@ -51,8 +51,8 @@ under `--out` by default, here into this repository's `benchmarks/results/` and 
 (`DIR_seen` beside it holds the 4 seen tools). Training runs through `forge-train`
 (`--trainer`, default): `lerobot-train` itself, unchanged, with the training set held in memory
 (docs/policy.md, "Training speed"; the same for every method). Every action policy is trained once
-per `--seeds` seed (runs `NAME`, `NAME_seedS`; System 2, run `stage1`, is one run shared by the
-seeds) and evaluated at its last checkpoint with `--episodes-per-setting` rollouts per tool x
+per `--seeds` seed (run `NAME` for `--train-seed`, 1000, and `NAME_seedS` for the others, in every
+invocation; System 2, run `stage1`, is one run shared by the seeds, trained with `--train-seed`) and evaluated at its last checkpoint with `--episodes-per-setting` rollouts per tool x
 setting; the first seed's run also at the `--curve` fractions of its budget (1/4 and 1/2 by default,
 `--curve-episodes` 10 rollouts each): the learning curve. Every run has its own LeRobot `output_dir`
 under `--out/runs/`; a finished run is skipped, a killed one continues with `--resume=true` from its

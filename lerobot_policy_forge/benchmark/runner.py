@@ -246,10 +246,23 @@ def check_keypoint_history(run: Run, run_dir: Path, args) -> None:
                                      f"asks for {asked}: use another --out (or delete {run_dir})")
 
 
+def check_seed(run: Run, run_dir: Path, args) -> None:
+    """A run already in OUT (finished or resumed) is reused: refuse it when lerobot-train trained it with
+    another seed than this benchmark asks of that run, rather than report one seed's rates as another's."""
+    saved = run_dir / "checkpoints" / "last" / "pretrained_model" / "train_config.json"
+    if not saved.exists():
+        return
+    had, asked = json.loads(saved.read_text()).get("seed"), run.seed if run.seed is not None else args.train_seed
+    if had is not None and had != asked:
+        raise BenchmarkError(f"run {run.name} in {run_dir} was trained with seed {had}, this benchmark asks for "
+                             f"{asked} (--seeds, --train-seed): use another --out (or delete {run_dir})")
+
+
 def train(run: Run, args) -> None:
     run_dir, log = args.out / "runs" / run.name, args.out / "logs" / f"{run.name}.log"
     done, steps = last_step(run_dir), run_steps(run.name, args)
     check_keypoint_history(run, run_dir, args)
+    check_seed(run, run_dir, args)
     if done >= steps:
         return
     for need in run.needs:
@@ -281,7 +294,7 @@ def train(run: Run, args) -> None:
                *sized, f"--steps={steps}", f"--batch_size={args.batch_size}",
                f"--save_freq={save_freq(steps, args)}", f"--log_freq={args.log_freq}",
                f"--policy.device={args.device}", "--policy.push_to_hub=false", "--wandb.enable=false",
-               f"--num_workers={args.num_workers}", f"--seed={run.seed or args.seeds[0]}", f"--output_dir={run_dir}"]
+               f"--num_workers={args.num_workers}", f"--seed={run.seed if run.seed is not None else args.train_seed}", f"--output_dir={run_dir}"]
     t = time.time()
     with open(log, "a") as f:
         f.write(f"\n$ {' '.join(cmd)}\n")

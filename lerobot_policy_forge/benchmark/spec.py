@@ -78,20 +78,20 @@ class Run:
     data: str  # "full", "seen", or a split under OUT/data
     flags: list[str]
     needs: list[str] = field(default_factory=list)  # runs whose checkpoints it reads
-    seed: int | None = None  # lerobot-train --seed (None: --seeds' first)
+    seed: int | None = None  # lerobot-train --seed (None: --train-seed)
 
 
 def seeded(run: Run, seed: int, args) -> Run:
-    """The run of an action policy trained with another seed: NAME_seedS (the first of --seeds keeps NAME).
-    Seeds vary System 1's training (initialisation, batches, perturbations, plan samples); the System 2
-    runs it needs (stage1, stage1_atm) are one run each, shared by every seed."""
-    if seed == args.seeds[0]:
-        return run
+    """The run of an action policy trained with `seed`: NAME for --train-seed (1000 unless given), NAME_seedS
+    for every other seed, whichever of --seeds comes first, so that a run's name means one seed in every
+    invocation on one OUT (a later session's --seeds 1001,1002 beside an earlier --seeds 1000). Seeds vary
+    System 1's training (initialisation, batches, perturbations, plan samples); the System 2 runs it needs
+    (stage1, stage1_atm) are one run each, trained with --train-seed and shared by every seed."""
     return Run(seeded_name(run.name, seed, args), run.data, run.flags, run.needs, seed)
 
 
 def seeded_name(name: str, seed: int, args) -> str:
-    return name if seed == args.seeds[0] else f"{name}_seed{seed}"
+    return name if seed == args.train_seed else f"{name}_seed{seed}"
 
 
 @dataclass
