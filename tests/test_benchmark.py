@@ -139,13 +139,15 @@ def test_training_seeds_and_the_learning_curve(two_tools, tmp_path):
                  "--curve", "0.5", "--curve-episodes", "1", "--episodes-per-setting", "2", "--log-freq", "1")
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     work = tmp_path / "work"
-    for run, seed in (("fm", 7), ("fm_seed8", 8)):  # one run per seed, each trained with its own seed
+    # one run per seed, each trained with its own seed; neither is --train-seed (1000), so neither is plain "fm"
+    assert not (work / "runs" / "fm").exists()
+    for run, seed in (("fm_seed7", 7), ("fm_seed8", 8)):
         cfg = json.loads((work / "runs" / run / "checkpoints" / "last" / "pretrained_model" / "train_config.json").read_text())
         assert cfg["seed"] == seed and cfg["num_workers"] == 0
         assert "forge-train" in (work / "logs" / f"{run}.log").read_text()
     # the curve's checkpoint was saved and evaluated with --curve-episodes, the last with --episodes-per-setting
-    assert (work / "runs" / "fm" / "checkpoints" / "000002").is_dir()
-    assert "--eval.n_episodes=1" in (work / "logs" / "eval_fm@2_book.log").read_text()
+    assert (work / "runs" / "fm_seed7" / "checkpoints" / "000002").is_dir()
+    assert "--eval.n_episodes=1" in (work / "logs" / "eval_fm_seed7@2_book.log").read_text()
     fm = json.loads((tmp_path / "results" / "benchmark_main.json").read_text())["methods"]["fm"]
     # 3 unseen tools x 1 setting x 2 rollouts per seed; the curve's checkpoint 1 rollout each
     assert set(fm["seeds"]) == {"7", "8"} and all(v["n"] == 6 for v in fm["seeds"].values())
@@ -549,15 +551,27 @@ def test_across_budgets_compares_each_method_budget_to_budget_on_common_seeds(tm
     page = across_budgets_markdown(tmp_path)
     assert "build `aaaaaaaa`" in page and "bbbbbbbb" not in page
     assert "| FM | 8000 | benchmark_main_fm8000.json | 1, 3 | 130/540" in page
-    assert "4000 -> 8000 steps (seed 1): 60/270 -> 120/270, higher beyond it: **changed with the budget**" in page
+    assert "4000 -> 8000 steps (seed 1): 60/270 -> 120/270, higher beyond it: **still rising with the budget**" in page
     assert f"FM at 8000 steps 130/540 (p = {one_sided_p(150, 540, 130, 540):.3f})" in page
+    assert "FORGE at 4000 steps, the checkpoints chosen on the training tools, 150/540" in page
+    assert "FORGE at 4000 steps, the last checkpoints, 150/540" in page
     assert f"FM at 4000 steps 132/540 (p = {one_sided_p(150, 540, 132, 540):.3f})" in page
     assert f"| FORGE | 4000 | benchmark_main.json | 1, 2 | {fmt(150, 540)} | {fmt(150, 540)} (2000, 2000) |" in page
     assert "2000: 10/24" in page  # validation pooled over the seeds
     write("benchmark_main_fm8000.json", table("a", 8000, fm=row({"1": (66, 270), "3": (10, 270)}, 8000)))
     assert "60/270 -> 66/270, inside each other's 95 % interval: **flat across budgets**" in across_budgets_markdown(tmp_path)
+    write("benchmark_main_fm16000.json", table("a", 16000, fm=row({"1": (70, 270)}, 16000)))
+    assert ("66/270 -> 70/270, inside each other's 95 % interval: **flat across budgets**"
+            in across_budgets_markdown(tmp_path))
+    write("benchmark_main_fm8000.json", table("a", 8000, fm=row({"1": (120, 270)}, 8000)))
+    assert ("60/270 -> 120/270, higher beyond it; 8000 -> 16000 steps (seed 1): 120/270 -> 70/270, lower beyond it: "
+            "**fell with the budget**") in across_budgets_markdown(tmp_path)
+    write("benchmark_main_fm16000.json", table("a", 16000, fm=row({"1": (125, 270)}, 16000)))
+    assert ("**flat between its last two budgets (8000 and 16000 steps), not before them**"
+            in across_budgets_markdown(tmp_path))
+    (tmp_path / "benchmark_main_fm16000.json").unlink()
     write("benchmark_main_fm8000.json", table("a", 8000, fm=row({"3": (10, 270)}, 8000)))
-    assert "no training seed in common: **not judged" in across_budgets_markdown(tmp_path).replace("\n", " ")
+    assert "no training seed in common: **not judged" in across_budgets_markdown(tmp_path)
     (tmp_path / "benchmark_main_fm8000.json").unlink()
     (tmp_path / "benchmark_main_later.json").unlink()
     assert across_budgets_markdown(tmp_path) == ""  # every method at one budget: no section

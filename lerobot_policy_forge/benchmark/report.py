@@ -493,44 +493,51 @@ def across_budgets_markdown(results_dir: Path) -> str:
             if len(by) < 2:
                 continue
             steps = sorted(by)
-            said, flat = [], True
+            said, moves = [], []  # moves: per pair of budgets, None (not judged), "flat", "rose" or "fell"
             for a, b in zip(steps, steps[1:]):
                 ra, rb = by[a]["row"], by[b]["row"]
                 common = [s for s in ra["seeds"] if s in rb["seeds"]]
                 if not common:
                     said.append(f"{a} -> {b}: no training seed in common")
-                    flat = None if flat else flat
+                    moves.append(None)
                     continue
                 x, y = on_seeds(ra, common), on_seeds(rb, common)
-                same = inside_each_other(x, y)
-                flat = flat and same
+                moves.append("flat" if inside_each_other(x, y) else "rose" if y["rate"] > x["rate"] else "fell")
                 said.append(f"{a} -> {b} steps (seed{'s' if len(common) > 1 else ''} {', '.join(common)}): "
                             f"{x['successes']}/{x['n']} -> {y['successes']}/{y['n']}, "
-                            + ("inside each other's 95 % interval" if same else
-                               ("higher" if y["rate"] > x["rate"] else "lower") + " beyond it"))
-            verdict = {True: "flat across budgets", False: "changed with the budget",
-                       None: "not judged (no common seeds)"}[flat]
+                            + ("inside each other's 95 % interval" if moves[-1] == "flat" else
+                               ("higher" if moves[-1] == "rose" else "lower") + " beyond it"))
+            # as the learning curve's rule reads its last two points: the last two budgets decide
+            if moves[-1] is None:
+                verdict = "not judged (no training seed in common at its last two budgets)"
+            elif moves[-1] == "flat":
+                verdict = ("flat across budgets" if all(x == "flat" for x in moves)
+                           else f"flat between its last two budgets ({steps[-2]} and {steps[-1]} steps), not before them")
+            else:
+                verdict = "still rising with the budget" if moves[-1] == "rose" else "fell with the budget"
             lines.append(f"- **{LABELS.get(m, m)}**, last checkpoints, budget to budget: {'; '.join(said)}: **{verdict}**.")
         forge = ms.get("forge")
         if forge:
             f_steps = min(forge)
             fr = forge[f_steps]["row"]
-            ref = fr.get("chosen") or fr
-            which = "the checkpoints chosen on the training tools" if "chosen" in fr else "the last checkpoints"
-            against = []
-            for m, by in ms.items():
-                if m == "forge":
-                    continue
-                for steps, e in sorted(by.items()):
-                    vs = [("", e["row"]["overall"])] + ([("chosen ", e["row"]["chosen"]["overall"])]
-                                                        if "chosen" in e["row"] else [])
-                    k, n = ref["overall"]["successes"], ref["overall"]["n"]
-                    against.append(f"{LABELS.get(m, m)} at {steps} steps " + ", ".join(
-                        f"{w}{o['successes']}/{o['n']} ({p_clause(one_sided_p(k, n, o['successes'], o['n']))})" for w, o in vs))
-            if against:
-                lines.append(f"- FORGE at {f_steps} steps, {which}, {ref['overall']['successes']}/{ref['overall']['n']}, "
-                             f"against each other row at its last checkpoints and at its chosen ones (one-sided "
-                             f"two-proportion z-test that FORGE is higher, all of each row's seeds): {'; '.join(against)}.")
+            refs = ([("the checkpoints chosen on the training tools", fr["chosen"])] if "chosen" in fr else []) \
+                + [("the last checkpoints", fr)]
+            for which, ref in refs:
+                k, n = ref["overall"]["successes"], ref["overall"]["n"]
+                against = []
+                for m, by in ms.items():
+                    if m == "forge":
+                        continue
+                    for steps, e in sorted(by.items()):
+                        vs = [("", e["row"]["overall"])] + ([("chosen ", e["row"]["chosen"]["overall"])]
+                                                            if "chosen" in e["row"] else [])
+                        against.append(f"{LABELS.get(m, m)} at {steps} steps " + ", ".join(
+                            f"{w}{o['successes']}/{o['n']} ({p_clause(one_sided_p(k, n, o['successes'], o['n']))})"
+                            for w, o in vs))
+                if against:
+                    lines.append(f"- FORGE at {f_steps} steps, {which}, {k}/{n}, against each other row at its last "
+                                 "checkpoints and at its chosen ones (one-sided two-proportion z-test that FORGE is "
+                                 f"higher, all of each row's seeds): {'; '.join(against)}.")
         parts.append("\n".join(lines) + "\n")
     return "\n".join(parts)
 
