@@ -519,6 +519,14 @@ def test_a_later_session_adds_training_seeds_to_a_row(tmp_path, capsys):
     other = {**late, "episodes_per_setting": 10}
     assert list(merge_rows(early, other, tmp_path)["methods"]["fm"]["seeds"]) == ["1001", "1002"]
     assert "other rollouts" in capsys.readouterr().out
+    # tested on other settings, or with no checkpoint choice: not pooled either
+    one_setting = {**late, "methods": {"fm": {**late["methods"]["fm"],
+                                              "results": [c for c in late["methods"]["fm"]["results"] if c["setting"] == 1]}}}
+    assert list(merge_rows(early, one_setting, tmp_path)["methods"]["fm"]["seeds"]) == ["1001", "1002"]
+    assert "other tools or settings" in capsys.readouterr().out
+    unchosen = {**late, "methods": {"fm": {k: v for k, v in late["methods"]["fm"].items() if k != "chosen"}}}
+    assert list(merge_rows(early, unchosen, tmp_path)["methods"]["fm"]["seeds"]) == ["1001", "1002"]
+    assert "another checkpoint choice" in capsys.readouterr().out
     # another batch size is another budget: the earlier rows are not kept beside it
     assert merge_rows(early, {**late, "budget": {**late["budget"], "batch_size": 32}}, tmp_path)["budget"]["seeds"] == [1001, 1002]
 

@@ -159,15 +159,18 @@ def merge_seeds(a: dict, b: dict) -> dict:
 
 def seeds_mergeable(a: dict, b: dict, old: dict, new: dict) -> str | None:
     """Why two rows of one method cannot be pooled seed by seed (None: they can)."""
+    def choice(row: dict) -> dict | None:  # how the row chose its checkpoints, its seeds' curves aside
+        return {k: v for k, v in row["chosen"]["validation"].items() if k != "points"} if "chosen" in row else None
+
     if set(a.get("seeds", {})) & set(b.get("seeds", {})) or not a.get("seeds") or not b.get("seeds"):
         return "training seeds in common"
     if protocol(old) != protocol(new):
         return "other rollouts (test or validation episodes, seeds, or curve checkpoints)"
+    if {(c["tool"], c["setting"]) for c in a["results"]} != {(c["tool"], c["setting"]) for c in b["results"]}:
+        return "other tools or settings (--eval-settings)"
     if a.get("system2") != b.get("system2"):
         return "another System 2"
-    if ("chosen" in a) != ("chosen" in b) or ("chosen" in a and {k: v for k, v in a["chosen"]["validation"].items()
-                                                                   if k != "points"} !=
-                                              {k: v for k, v in b["chosen"]["validation"].items() if k != "points"}):
+    if choice(a) != choice(b):
         return "another checkpoint choice"
     return None
 
@@ -210,9 +213,9 @@ def merge_rows(old: dict, new: dict, out: Path) -> dict:
         if why_not is None:
             rows[k] = merge_seeds(v, rows[k])
             print(f"note: {k}: seeds {', '.join(rows[k]['seeds'])} pooled (the earlier table's and this run's)", flush=True)
-        elif set(v.get("seeds", {})) - set(rows[k].get("seeds", {})):
-            print(f"note: {k}: the earlier table's seeds {', '.join(sorted(set(v.get('seeds', {})) - set(rows[k].get('seeds', {}))))} "
-                  f"are replaced (this run has {why_not}); rerun them with this run's options to pool them", flush=True)
+        elif dropped := sorted(set(v.get("seeds", {})) - set(rows[k].get("seeds", {}))):
+            print(f"note: {k}: the earlier table's seeds {', '.join(dropped)} are replaced (this run has {why_not}); "
+                  "rerun them with this run's options to pool them", flush=True)
     merged = {**new, "methods": {**kept, **rows}, "training": {**old.get("training", {}), **new["training"]},
               "evaluation": {**old.get("evaluation", {}), **new.get("evaluation", {})}}
     # the seeds the table's runs were trained on, over every invocation whose rows it holds
