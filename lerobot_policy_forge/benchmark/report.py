@@ -450,10 +450,9 @@ def across_budgets(results_dir: Path) -> dict[str, dict[str, dict[int, dict]]]:
     return {h: ms for h, ms in found.items() if any(len(by) > 1 for by in ms.values())}
 
 
-def on_seeds(row: dict, seeds: list[str], chosen: bool = False) -> dict:
-    """A row's rate pooled over some of its training seeds ({successes, n, rate, ci95}), at its last checkpoint
-    or at the one chosen on the training tools."""
-    per = (row["chosen"] if chosen else row)["seeds"]
+def on_seeds(row: dict, seeds: list[str]) -> dict:
+    """A row's rate at its last checkpoints pooled over some of its training seeds ({successes, n, rate, ci95})."""
+    per = row["seeds"]
     return rate(sum(per[s]["successes"] for s in seeds), sum(per[s]["n"] for s in seeds))
 
 
