@@ -566,6 +566,17 @@ def test_across_budgets_compares_each_method_budget_to_budget_on_common_seeds(tm
     assert f"FM at 4000 steps 132/540 (p = {one_sided_p(150, 540, 132, 540):.3f})" in page
     assert f"| FORGE | 4000 | benchmark_main.json | 1, 2 | {fmt(150, 540)} | {fmt(150, 540)} (2000, 2000) |" in page
     assert "2000: 10/24" in page  # validation pooled over the seeds
+    assert "FORGE at 8000" not in page
+    # FORGE at a second budget: its budget-to-budget verdict, and each of its budgets tested against every row
+    write("benchmark_main_fm8000.json", table("a", 8000, fm=row({"1": (120, 270), "3": (10, 270)}, 8000),
+                                              forge=row({"1": (82, 270)}, 2000)))
+    page = across_budgets_markdown(tmp_path)
+    assert "**FORGE**, last checkpoints, budget to budget: 4000 -> 8000 steps (seed 1): 80/270 -> 82/270" in page
+    assert "FORGE at 4000 steps, the last checkpoints, 150/540" in page
+    assert (f"FORGE at 8000 steps, the last checkpoints, 82/270, against each other row at its last checkpoints and "
+            f"at its chosen ones (one-sided two-proportion z-test that FORGE is higher, all of each row's seeds): "
+            f"FM at 4000 steps 132/540 (p = {one_sided_p(82, 270, 132, 540):.3f})") in page
+    assert f"FM at 8000 steps 130/540 (p = {one_sided_p(82, 270, 130, 540):.3f})" in page
     write("benchmark_main_fm8000.json", table("a", 8000, fm=row({"1": (66, 270), "3": (10, 270)}, 8000)))
     assert "60/270 -> 66/270, inside each other's 95 % interval: **flat across budgets**" in across_budgets_markdown(tmp_path)
     write("benchmark_main_fm16000.json", table("a", 16000, fm=row({"1": (70, 270)}, 16000)))

@@ -460,7 +460,8 @@ def across_budgets_markdown(results_dir: Path) -> str:
     """Each method's unseen-tool rate at every budget it was trained at on one build, and whether more steps
     changed it: consecutive budgets compared on their common training seeds, *flat* when the two rates lie
     inside each other's 95 % interval (the learning curve's test, across runs instead of within one); then
-    FORGE at its smallest budget against every other method at each of its budgets."""
+    FORGE at each of its budgets against every other method at each of its budgets (the same budget's row
+    among them)."""
     from .curves import inside_each_other
 
     parts = []
@@ -515,10 +516,8 @@ def across_budgets_markdown(results_dir: Path) -> str:
             else:
                 verdict = "still rising with the budget" if moves[-1] == "rose" else "fell with the budget"
             lines.append(f"- **{LABELS.get(m, m)}**, last checkpoints, budget to budget: {'; '.join(said)}: **{verdict}**.")
-        forge = ms.get("forge")
-        if forge:
-            f_steps = min(forge)
-            fr = forge[f_steps]["row"]
+        for f_steps, fe in sorted(ms.get("forge", {}).items()):
+            fr = fe["row"]
             refs = ([("the checkpoints chosen on the training tools", fr["chosen"])] if "chosen" in fr else []) \
                 + [("the last checkpoints", fr)]
             for which, ref in refs:
