@@ -778,6 +778,13 @@ def test_a_checkpoint_is_chosen_on_validation_rollouts_later_on_ties(tmp_path):
     page = chosen_markdown(t, "x.json", table1)
     assert "| FORGE | 7 | 1000: 7/12, 4000: 6/12 | 1000 | 20/30" in page and "(= Table 1's)" in page
     assert "(Table 1's: 11/30)" in page and "**H1 at the chosen checkpoints**: **held against FM**" in page
+    assert "`forge-benchmark --table main --methods forge,fm --seeds 7,8 --steps 4000 --validate-episodes 4`:" in page
+    # a row with seeds of its own (pooled over sessions) gets a command of its own
+    only7 = chosen_row({7: val[7]}, {7: chosen[7]}, ["hammer"], SimpleNamespace(**{**vars(args), "seeds": [7]}))
+    one_seed = {**fm, "seeds": {"7": fm["seeds"]["7"]}, "chosen": only7}
+    assert ("--methods forge --seeds 7,8 --steps 4000 --validate-episodes 4` and `forge-benchmark --table main "
+            "--methods fm --seeds 7 --steps 4000 --validate-episodes 4`:") in chosen_markdown(
+                {**t, "methods": {"forge": forge, "fm": one_seed}}, "x.json")
     # a run with checkpoint choice on a build without a Table 1 here reads on its own, its build named
     from lerobot_policy_forge.benchmark.report import other_builds_markdown
 

@@ -238,9 +238,15 @@ def chosen_markdown(t: dict, source: str, main: dict | None = None, own_file: bo
         return ""
     any_row = next(iter(rows.values()))["chosen"]
     v, b = any_row["validation"], t["budget"]
+    # one command per set of training seeds: rows pooled over later sessions need not share the table's seeds
+    by_seeds: dict[str, list[str]] = {}
+    for n, m in rows.items():
+        by_seeds.setdefault(",".join(m.get("seeds") or map(str, b["seeds"])), []).append(n)
+    commands = " and ".join(f"`forge-benchmark --table {t['table']} --methods {','.join(ms)} --seeds {ss} "
+                            f"--steps {b['steps']} --validate-episodes {v['episodes_per_setting']}`"
+                            for ss, ms in by_seeds.items())
     lines = [f"### Checkpoints chosen on the training tools ({source})\n",
-             f"`forge-benchmark --table {t['table']} --methods {','.join(rows)} --seeds {','.join(map(str, b['seeds']))} "
-             f"--steps {b['steps']} --validate-episodes {v['episodes_per_setting']}`: every seed's run rolled out at "
+             f"{commands}: every seed's run rolled out at "
              f"its checkpoints {', '.join(map(str, b['curve_steps']))} on new scenes of the tools it was trained on "
              f"({', '.join(v['tools'])}; {v['episodes_per_setting']} rollouts per tool x setting from seed {v['seed']}; "
              "the test tools never looked at), then tested on the unseen tools, as its last checkpoint is "
