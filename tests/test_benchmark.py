@@ -800,6 +800,14 @@ def test_a_checkpoint_is_chosen_on_validation_rollouts_later_on_ties(tmp_path):
     with_atm = {**t, "hypotheses": hypotheses("main", {"forge": forge, "fm": fm, "atm": atm})}
     assert "**H3 at the last checkpoints**: **held**. forge>atm: 15/60" in chosen_markdown(with_atm, "x.json")
     assert "H3" not in chosen_markdown(with_atm, "x.json", own_file=False)
+    # a file of its own says what its runs cost (a budget is sized to a session from it); the table above does already
+    costed = {**t, "training": {"forge": {"updt_s": 0.13, "data_s": 0.01, "wall_s": 1152.0}},
+              "evaluation": {"forge": {"eval_s": 540.0, "rollouts": 1080, "lerobot_eval_calls": 24}},
+              "wall": {"wall_s": 11400.0, "note": "the union of its intervals"}}
+    assert "| forge | 0.130 | 0.010 | 19.2 min |" in chosen_markdown(costed, "x.json")
+    assert "1080 rollouts in 24 lerobot-eval calls, 9 min" in chosen_markdown(costed, "x.json")
+    assert "The whole table took 190 min" in chosen_markdown(costed, "x.json")
+    assert "The whole table took" not in chosen_markdown(costed, "x.json", own_file=False)
 
 
 @pytest.mark.slow

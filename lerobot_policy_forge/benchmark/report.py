@@ -278,8 +278,36 @@ def chosen_markdown(t: dict, source: str, main: dict | None = None, own_file: bo
     if own_file:  # the test tools' own curve (first seed), which the choice never looked at
         lines.append("\nUnseen-tool learning curves (first seed): " + "; ".join(
             f"{LABELS.get(n, n)} " + ", ".join(f"{p['step']}: {p['successes']}/{p['n']}" for p in m["curve"]["points"])
-            + f" ({m['curve']['verdict']})" for n, m in rows.items() if m.get("curve", {}).get("points")) + ".")
+            + f" ({m['curve']['verdict']})" for n, m in rows.items() if m.get("curve", {}).get("points")) + ".\n")
+        lines += cost_markdown(t)  # what the file's runs took, so a budget can be sized to a session
     return "\n".join(lines) + "\n"
+
+
+def cost_markdown(t: dict) -> list[str]:
+    """What a table cost on the machine that ran it: each training run's mean seconds per step and wall clock,
+    the evaluations' rollouts and clock, and the wall clock of the whole (its training and evaluation
+    intervals: time spent in it, not the hours between the sessions it was pooled over)."""
+    out: list[str] = []
+    if t.get("training"):
+        out.append("Training, from lerobot-train's logs (mean seconds per step: update, data loading; wall "
+                   "clock of the whole run):\n")
+        out.append("| run | updt_s | data_s | wall |\n|---|---|---|---|")
+        for r, s in t["training"].items():
+            u = f"{s['updt_s']:.3f}" if s.get("updt_s") is not None else "--"
+            d = f"{s['data_s']:.3f}" if s.get("data_s") is not None else "--"
+            out.append(f"| {r} | {u} | {d} | {s['wall_s'] / 60:.1f} min |")
+        out.append("")
+    if t.get("evaluation"):
+        ev = t["evaluation"]
+        total = sum(e["eval_s"] for e in ev.values())
+        out.append(f"Evaluation: {sum(e['rollouts'] for e in ev.values())} rollouts in "
+                   f"{sum(e['lerobot_eval_calls'] for e in ev.values())} lerobot-eval calls, {total / 60:.0f} min of "
+                   f"lerobot-eval's own clock ({t['budget'].get('eval_jobs', 2)} at a time)."
+                   + (f" The whole table took {t['wall']['wall_s'] / 60:.0f} min of wall clock on this machine "
+                      f"({t['wall']['note']}" + (f"; first start to last end {t['wall']['span_s'] / 60:.0f} min"
+                                                 if "span_s" in t["wall"] else "") + ")." if t.get("wall") else "")
+                   + "\n")
+    return out
 
 
 def system2_label(s2: dict) -> str:
@@ -703,25 +731,7 @@ def write_report(results_dir: Path, docs: Path, figure: Path) -> None:
                         if lo.get("flattened") is not None else lo.get("why", "--"))
                 parts.append(f"| {LABELS.get(m, m)} | {pts} | {loss} | {c['verdict']} |")
             parts.append(f"\n![success against training step, beside the training loss](figures/curves_{name}.png)\n")
-        if t.get("training"):
-            parts.append("Training, from lerobot-train's logs (mean seconds per step: update, data loading; wall "
-                         "clock of the whole run):\n")
-            parts.append("| run | updt_s | data_s | wall |\n|---|---|---|---|")
-            for r, s in t["training"].items():
-                u = f"{s['updt_s']:.3f}" if s.get("updt_s") is not None else "--"
-                d = f"{s['data_s']:.3f}" if s.get("data_s") is not None else "--"
-                parts.append(f"| {r} | {u} | {d} | {s['wall_s'] / 60:.1f} min |")
-            parts.append("")
-        if t.get("evaluation"):
-            ev = t["evaluation"]
-            total = sum(e["eval_s"] for e in ev.values())
-            parts.append(f"Evaluation: {sum(e['rollouts'] for e in ev.values())} rollouts in "
-                         f"{sum(e['lerobot_eval_calls'] for e in ev.values())} lerobot-eval calls, {total / 60:.0f} min of "
-                         f"lerobot-eval's own clock ({t['budget'].get('eval_jobs', 2)} at a time)."
-                         + (f" The whole table took {t['wall']['wall_s'] / 60:.0f} min of wall clock on this machine "
-                            f"({t['wall']['note']}" + (f"; first start to last end {t['wall']['span_s'] / 60:.0f} min"
-                                                       if "span_s" in t["wall"] else "") + ")." if t.get("wall") else "")
-                         + "\n")
+        parts += cost_markdown(t)
         parts.append(chosen_markdown(t, "this table", own_file=False))
         if name == "main":
             parts.append(across_builds_markdown(results_dir, t))
