@@ -510,7 +510,9 @@ def test_a_later_session_adds_training_seeds_to_a_row(tmp_path, capsys):
         assert got["chosen"]["validation"] == row["chosen"]["validation"]
         assert got["curve"]["first_seed"] == "1000"  # the curve is the first seed's, whichever came later
     assert merge_rows(late, early, tmp_path)["methods"]["forge"]["curve"]["first_seed"] == "1000"
-    assert chosen_markdown(merged, "rows.json") == chosen_markdown(whole, "rows.json")
+    uncosted = {"training": {}, "evaluation": {}, "wall": {}}  # the parts' costs are made up above: the rows alone
+    assert chosen_markdown({**merged, **uncosted}, "rows.json") == chosen_markdown({**whole, **uncosted}, "rows.json")
+    assert "| fm_1001 | -- | -- | -- |" in chosen_markdown(merged, "rows.json")  # a run whose log said nothing
     # a rerun of seed 1001 with 1000: the row is the new run's alone, and the seed it drops is named
     rerun = part(["1000", "1001"])
     t = merge_rows(late, rerun, tmp_path)

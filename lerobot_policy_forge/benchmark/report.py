@@ -295,7 +295,8 @@ def cost_markdown(t: dict) -> list[str]:
         for r, s in t["training"].items():
             u = f"{s['updt_s']:.3f}" if s.get("updt_s") is not None else "--"
             d = f"{s['data_s']:.3f}" if s.get("data_s") is not None else "--"
-            out.append(f"| {r} | {u} | {d} | {s['wall_s'] / 60:.1f} min |")
+            w = f"{s['wall_s'] / 60:.1f} min" if s.get("wall_s") is not None else "--"
+            out.append(f"| {r} | {u} | {d} | {w} |")
         out.append("")
     if t.get("evaluation"):
         ev = t["evaluation"]
@@ -305,7 +306,7 @@ def cost_markdown(t: dict) -> list[str]:
                    f"lerobot-eval's own clock ({t['budget'].get('eval_jobs', 2)} at a time)."
                    + (f" The whole table took {t['wall']['wall_s'] / 60:.0f} min of wall clock on this machine "
                       f"({t['wall']['note']}" + (f"; first start to last end {t['wall']['span_s'] / 60:.0f} min"
-                                                 if "span_s" in t["wall"] else "") + ")." if t.get("wall") else "")
+                                                 if "span_s" in t["wall"] else "") + ")." if t.get("wall", {}).get("wall_s") else "")
                    + "\n")
     return out
 
