@@ -301,13 +301,14 @@ def cost_markdown(t: dict) -> list[str]:
     if t.get("evaluation"):
         ev = t["evaluation"]
         total = sum(e["eval_s"] for e in ev.values())
+        wall, whole = t.get("wall") or {}, ""
+        if wall.get("wall_s"):
+            span = f"; first start to last end {wall['span_s'] / 60:.0f} min" if "span_s" in wall else ""
+            whole = (f" The whole table took {wall['wall_s'] / 60:.0f} min of wall clock on this machine "
+                     f"({wall['note']}{span}).")
         out.append(f"Evaluation: {sum(e['rollouts'] for e in ev.values())} rollouts in "
                    f"{sum(e['lerobot_eval_calls'] for e in ev.values())} lerobot-eval calls, {total / 60:.0f} min of "
-                   f"lerobot-eval's own clock ({t['budget'].get('eval_jobs', 2)} at a time)."
-                   + (f" The whole table took {t['wall']['wall_s'] / 60:.0f} min of wall clock on this machine "
-                      f"({t['wall']['note']}" + (f"; first start to last end {t['wall']['span_s'] / 60:.0f} min"
-                                                 if "span_s" in t["wall"] else "") + ")." if t.get("wall", {}).get("wall_s") else "")
-                   + "\n")
+                   f"lerobot-eval's own clock ({t['budget'].get('eval_jobs', 2)} at a time).{whole}\n")
     return out
 
 
