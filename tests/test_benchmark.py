@@ -812,6 +812,45 @@ def test_a_checkpoint_is_chosen_on_validation_rollouts_later_on_ties(tmp_path):
     assert "The whole table took" not in chosen_markdown(costed, "x.json", own_file=False)
 
 
+
+def test_tables_2_and_3_judge_their_hypotheses_again_at_the_chosen_checkpoints():
+    """With --validate-episodes, H2 and H4 are judged on each row's chosen checkpoint as well as its last (as H1
+    is), with H4's pairs still compared on the tools both rows are tested on; the table's chosen section says so."""
+    from lerobot_policy_forge.benchmark.report import chosen_markdown
+    from lerobot_policy_forge.benchmark.results import hypotheses
+
+    def row(k, tools=("scoop", "shoe", "book"), n=90, chosen=None):
+        per = {t: {"successes": k, "n": n} for t in tools}
+        out = {"per_tool": per, "overall": {"successes": k * len(tools), "n": n * len(tools)}}
+        return {**out, "seeds": {"1000": out["overall"]}, **({"chosen": chosen} if chosen else {})}
+
+    def chosen(k, tools=("scoop", "shoe", "book"), step=2000):
+        r = row(k, tools)
+        return {**r, "steps": {"1000": step}, "validation": {"tools": ["hammer"], "episodes_per_setting": 10,
+                                                                "seed": 2000, "points": {"1000": [
+                                                                    {"step": step, "successes": 5, "n": 30}]}}}
+    # last checkpoints level, chosen ones apart: H2 not held at the last, held at the chosen
+    rep = {"fm": row(30, chosen=chosen(20)), "fm_affordance": row(30, chosen=chosen(20)),
+           "fm_keypoints": row(31, chosen=chosen(45))}
+    h = hypotheses("representation", rep)
+    assert h["H2"]["verdict"] == "not held" and h["H2_chosen"]["verdict"] == "held"
+    assert h["H2_chosen"]["tests"]["fm_keypoints>fm"]["a"].startswith("135/270")
+    t = {"table": "representation", "budget": {"seeds": [1000], "steps": 8000, "curve_steps": [2000, 4000, 8000]},
+         "episodes_per_setting": 30, "eval_seed": 1000, "methods": rep, "hypotheses": h}
+    page = chosen_markdown(t, "this table", own_file=False)
+    assert "**H2 at the chosen checkpoints**: **held**. fm_keypoints>fm_affordance: 135/270" in page
+    assert "H2 at the last" not in page  # the table above judges the last checkpoints
+    # H4: 6-to-1 against 4-to-3 on the book alone, at the chosen checkpoints too
+    div = {"forge_1to6": row(10, ("tobject", "pickaxe", "mustard", "scoop", "shoe", "book"), chosen=chosen(
+               10, ("tobject", "pickaxe", "mustard", "scoop", "shoe", "book"))),
+           "forge_4to3": row(30, chosen=chosen(30)), "forge_6to1": row(20, ("book",), chosen=chosen(60, ("book",)))}
+    h4 = hypotheses("diversity", div)
+    assert h4["H4"]["verdict"] == "contradicted" and h4["H4_chosen"]["verdict"] == "held"
+    assert h4["H4_chosen"]["tests"]["6to1>4to3"]["a"].startswith("60/90") and h4["H4_chosen"]["tests"]["6to1>4to3"]["b"].startswith("30/90")
+    assert h4["H4_chosen"]["tests"]["4to3>1to6"]["b"].startswith("30/270")
+    # a row without a chosen checkpoint: no judgement at the chosen checkpoints
+    assert "H2_chosen" not in hypotheses("representation", {**rep, "fm": row(30)})
+
 @pytest.mark.slow
 def test_validation_rollouts_choose_the_checkpoint_that_is_tested(two_tools, tmp_path):
     proc = bench(two_tools, tmp_path, "--table", "main", "--methods", "fm", "--steps", "4", "--curve", "0.5",

@@ -269,9 +269,11 @@ def chosen_markdown(t: dict, source: str, main: dict | None = None, own_file: bo
         if len(c["seeds"]) > 1:
             lines.append(f"| {LABELS.get(n, n)} | pooled | | | {fmt(c['overall']['successes'], c['overall']['n'])} | "
                          f"{fmt(m['overall']['successes'], m['overall']['n'])} |")
+    # at the chosen checkpoints always; at the last ones only where the page above does not judge them already
     for key, where in (("H1_chosen", "the chosen checkpoints"), ("H1", "the last checkpoints"),
-                       ("H3", "the last checkpoints")):
-        h = t.get("hypotheses", {}).get(key) if own_file or key == "H1_chosen" else None
+                       ("H3", "the last checkpoints"), ("H2_chosen", "the chosen checkpoints"),
+                       ("H4_chosen", "the chosen checkpoints")):
+        h = t.get("hypotheses", {}).get(key) if own_file or key.endswith("_chosen") else None
         if h:
             tests = tests_text(h)
             lines.append(f"\n**{key.split('_')[0]} at {where}**: **{h['verdict']}**. {tests}.")

@@ -61,6 +61,21 @@ ONE_TEST_CLAIMS = [
 ]
 
 
+def h2(m: dict) -> dict:
+    """H2 on rows fm, fm_affordance, fm_keypoints (each a summary: per_tool, overall)."""
+    tests = [compare(m["fm_keypoints"], m["fm_affordance"]), compare(m["fm_keypoints"], m["fm"])]
+    return {"claim": "keypoint trajectories are the best condition: FM + keypoints beats FM + affordance image and FM",
+            "tests": {"fm_keypoints>fm_affordance": tests[0], "fm_keypoints>fm": tests[1]}, "verdict": verdict(tests)}
+
+
+def h4(m: dict) -> dict:
+    """H4 on rows forge_1to6, forge_4to3, forge_6to1, each pair compared on the tools both are tested on."""
+    tests = [compare(m["forge_4to3"], m["forge_1to6"], list(UNSEEN_TOOLS)), compare(m["forge_6to1"], m["forge_4to3"], ["book"])]
+    return {"claim": "success grows with action-labelled tool diversity (compared on the tools both are tested on: "
+                     "4-to-3 vs 1-to-6 on scoop, shoe, book; 6-to-1 vs 4-to-3 on book)",
+            "tests": {"4to3>1to6": tests[0], "6to1>4to3": tests[1]}, "verdict": verdict(tests)}
+
+
 def hypotheses(table: str, m: dict) -> dict:
     """The paper's H1-H4 judged on our numbers (one-sided two-proportion z-tests at 0.05)."""
     out = {}
@@ -88,13 +103,14 @@ def hypotheses(table: str, m: dict) -> dict:
             t = compare(m[a], m[b])
             out[key] = {"claim": claim, "tests": {name: t}, "verdict": verdict([t])}
     if table == "representation" and have("fm", "fm_affordance", "fm_keypoints"):
-        tests = [compare(m["fm_keypoints"], m["fm_affordance"]), compare(m["fm_keypoints"], m["fm"])]
-        out["H2"] = {"claim": "keypoint trajectories are the best condition: FM + keypoints beats FM + affordance "
-                              "image and FM", "tests": {"fm_keypoints>fm_affordance": tests[0], "fm_keypoints>fm": tests[1]},
-                     "verdict": verdict(tests)}
+        out["H2"] = h2(m)
     if table == "diversity" and have("forge_1to6", "forge_4to3", "forge_6to1"):
-        tests = [compare(m["forge_4to3"], m["forge_1to6"], list(UNSEEN_TOOLS)), compare(m["forge_6to1"], m["forge_4to3"], ["book"])]
-        out["H4"] = {"claim": "success grows with action-labelled tool diversity (compared on the tools both are "
-                              "tested on: 4-to-3 vs 1-to-6 on scoop, shoe, book; 6-to-1 vs 4-to-3 on book)",
-                     "tests": {"4to3>1to6": tests[0], "6to1>4to3": tests[1]}, "verdict": verdict(tests)}
+        out["H4"] = h4(m)
+    for key, judge, names in (("H2", h2, ("fm", "fm_affordance", "fm_keypoints")),
+                              ("H4", h4, ("forge_1to6", "forge_4to3", "forge_6to1"))):
+        if key in out and all("chosen" in m[x] for x in names):
+            # again with every row at the checkpoint its own validation rollouts (training tools) chose
+            h = judge({x: m[x]["chosen"] for x in names})
+            out[f"{key}_chosen"] = {**h, "claim": h["claim"] + ", each row tested at the checkpoint chosen on new "
+                                                               "rollouts of its training tools (--validate-episodes)"}
     return out
