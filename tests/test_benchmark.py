@@ -634,6 +634,25 @@ def test_a_table_of_another_build_is_kept_beside_the_new_one(tmp_path):
     assert "97/270" not in page and "Not shown (no Table 1 of their build here): benchmark_main_forge_shift4_steps1.json" in page
 
 
+def test_tables_2_and_3_of_another_build_read_under_their_own_heading(tmp_path):
+    """A Table 2 moved aside as benchmark_representation_build_HASH.json (a table of a new build replaced it)
+    reads in Table 2's section, under a heading naming its build, with its own rows and verdicts."""
+    from lerobot_policy_forge.benchmark.report import write_report
+
+    committed = json.loads((Path(__file__).parents[1] / "benchmarks/results/benchmark_representation.json").read_text())
+    old = {**committed, "dataset": {**committed["dataset"], "sha256": "a" * 64}}
+    (tmp_path / "benchmark_representation_build_aaaaaaaa.json").write_text(json.dumps(old))
+    new = {**committed, "dataset": {**committed["dataset"], "sha256": "b" * 64}}
+    (tmp_path / "benchmark_representation.json").write_text(json.dumps(new))
+    write_report(tmp_path, tmp_path / "benchmark.md", tmp_path / "figures" / "benchmark.png")
+    page = (tmp_path / "benchmark.md").read_text()
+    table2 = page.split("\n## Table 2")[1].split("\n## Table 3")[0]
+    assert "### Table 2 on build `aaaaaaaa` (benchmarks/results/benchmark_representation_build_aaaaaaaa.json)" in table2
+    kept = table2.split("### Table 2 on build")[1]
+    assert "not comparable with the table above" in kept and "**H2**" in kept
+    assert f"{old['methods']['fm_keypoints']['overall']['successes']}/270" in kept
+    assert "on build" not in page.split("\n## Table 3")[1].split("\n## Deployment")[0]  # none kept of Table 3
+
 def test_h1_across_builds_pools_every_build_and_counts_the_training_runs(tmp_path):
     """One row per build with FORGE and FM on two or more common seeds at the main table's budget (a second
     file of one build, a row of another budget or of one seed left out), the rollouts pooled over the builds,

@@ -364,6 +364,20 @@ def hypotheses_markdown(t: dict) -> list[str]:
     return out
 
 
+def build_table_markdown(label: str, f: Path, t: dict) -> str:
+    """A table kept as `benchmark_TABLE_build_HASH.json` (forge-benchmark moved it aside when a table of another
+    build replaced it): its rows and verdicts under a heading of their own, never beside the other build's."""
+    b, d = t["budget"], t.get("dataset", {})
+    return "\n".join([
+        f"### {label} on build {build_hash(t)} (benchmarks/results/{f.name})\n",
+        f"The same table on another build (`{d.get('repo_id')}`, {d.get('episodes')} demonstrations, "
+        f"{d.get('frames')} frames, content hash {build_hash(t)}), {b['steps']} steps x batch "
+        f"{b['batch_size']} per run (System 2: {b.get('stage1_steps')} steps), "
+        f"{t['episodes_per_setting']} rollouts per tool x setting from seed {t['eval_seed']}: "
+        "its rows are not comparable with the table above, trained on other demonstrations.\n",
+        table_markdown(t) + "\n", *hypotheses_markdown(t), ""])
+
+
 def other_builds_markdown(main: dict, results_dir: Path) -> str:
     """Table 1's companions in RESULTS_DIR: FORGE rows retrained on another System 2
     (`benchmark_main_*.json`), each beside the table of its own build, and Table 1 as it was run on other
@@ -382,16 +396,7 @@ def other_builds_markdown(main: dict, results_dir: Path) -> str:
 
     parts = variants_of(main, "Table 1")
     for f, t in builds.items():
-        b, d = t["budget"], t.get("dataset", {})
-        parts.append(f"### Table 1 on build {build_hash(t)} (benchmarks/results/{f.name})\n")
-        parts.append(f"The same table on another build (`{d.get('repo_id')}`, {d.get('episodes')} demonstrations, "
-                     f"{d.get('frames')} frames, content hash {build_hash(t)}), {b['steps']} steps x batch "
-                     f"{b['batch_size']} per run (System 2: {b.get('stage1_steps')} steps), "
-                     f"{t['episodes_per_setting']} rollouts per tool x setting from seed {t['eval_seed']}: "
-                     "its rows are not comparable with the table above, trained on other demonstrations.\n")
-        parts.append(table_markdown(t) + "\n")
-        parts += hypotheses_markdown(t)
-        parts.append("")
+        parts.append(build_table_markdown("Table 1", f, t))
         parts += variants_of(t, f"build {build_hash(t).strip('`')}")
     known = {build_hash(x) for x in [main, *builds.values()]}
     # a table run with checkpoint choice holds its own last-checkpoint rows: it reads on its own, whatever its build
@@ -737,6 +742,9 @@ def write_report(results_dir: Path, docs: Path, figure: Path) -> None:
             parts.append(f"\n![success against training step, beside the training loss](figures/curves_{name}.png)\n")
         parts += cost_markdown(t)
         parts.append(chosen_markdown(t, "this table", own_file=False))
+        if name != "main":  # the table as it was run on other builds (Table 1's are shown with its variants below)
+            parts += [build_table_markdown(TITLES[name].split(":")[0], f, json.loads(f.read_text()))
+                      for f in sorted(Path(results_dir).glob(f"benchmark_{name}_build_*.json"))]
         if name == "main":
             parts.append(across_builds_markdown(results_dir, t))
             parts.append(other_builds_markdown(t, results_dir))
