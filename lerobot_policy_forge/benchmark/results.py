@@ -102,15 +102,13 @@ def hypotheses(table: str, m: dict) -> dict:
         if table == tab and have(a, b):
             t = compare(m[a], m[b])
             out[key] = {"claim": claim, "tests": {name: t}, "verdict": verdict([t])}
-    if table == "representation" and have("fm", "fm_affordance", "fm_keypoints"):
-        out["H2"] = h2(m)
-    if table == "diversity" and have("forge_1to6", "forge_4to3", "forge_6to1"):
-        out["H4"] = h4(m)
-    for key, judge, names in (("H2", h2, ("fm", "fm_affordance", "fm_keypoints")),
-                              ("H4", h4, ("forge_1to6", "forge_4to3", "forge_6to1"))):
-        if key in out and all("chosen" in m[x] for x in names):
-            # again with every row at the checkpoint its own validation rollouts (training tools) chose
-            h = judge({x: m[x]["chosen"] for x in names})
-            out[f"{key}_chosen"] = {**h, "claim": h["claim"] + ", each row tested at the checkpoint chosen on new "
-                                                               "rollouts of its training tools (--validate-episodes)"}
+    for tab, key, judge, names in (("representation", "H2", h2, ("fm", "fm_affordance", "fm_keypoints")),
+                                   ("diversity", "H4", h4, ("forge_1to6", "forge_4to3", "forge_6to1"))):
+        if table == tab and have(*names):
+            out[key] = judge(m)
+            if all("chosen" in m[x] for x in names):
+                # again with every row at the checkpoint its own validation rollouts (training tools) chose
+                h = judge({x: m[x]["chosen"] for x in names})
+                out[f"{key}_chosen"] = {**h, "claim": h["claim"] + ", each row tested at the checkpoint chosen on "
+                                                                   "new rollouts of its training tools (--validate-episodes)"}
     return out
