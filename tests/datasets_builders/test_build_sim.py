@@ -12,7 +12,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from forge_datasets.build_sim import BuildError, SimBuilder, group_seed, main
+from forge_datasets import build_sim
+from forge_datasets.build_sim import (NUMPY_SIMD_SWITCH, BuildError, SimBuilder, env_without_numpy_avx512, group_seed,
+                                         main, numpy_avx512)
 from forge_datasets.dataset_format import dataset_identity, future_keypoints, read_splits, split_root
 from forge_datasets.mppi import REWARDS, MPPIConfig, Term
 from gym_toolhit import ToolHitEnv
@@ -118,6 +120,7 @@ def test_a_build_records_what_its_bytes_depend_on_outside_its_arguments(built, t
     built_with = json.loads((built / "meta" / "forge_build.json").read_text())["built_with"]
     assert built_with["mujoco"] == mujoco.__version__ and built_with["numpy"] == np.__version__
     assert built_with["machine"] and built_with["cpu"].get("model name")
+    assert built_with["numpy_avx512"] == numpy_avx512()  # the in-process build keeps this process's kernels
     identity = dataset_identity(built)
     assert identity["built_with"] == built_with
     copy = tmp_path / "copy"
@@ -125,6 +128,47 @@ def test_a_build_records_what_its_bytes_depend_on_outside_its_arguments(built, t
     build = json.loads((copy / "meta" / "forge_build.json").read_text())
     (copy / "meta" / "forge_build.json").write_text(json.dumps({**build, "built_with": {**built_with, "mujoco": "0.0"}}))
     assert dataset_identity(copy)["sha256"] == identity["sha256"]
+
+
+def test_the_cli_reexecutes_itself_with_numpy_avx512_off_unless_told(monkeypatch):
+    """NumPy's AVX-512 kernels give other demonstrations than its AVX2 ones (build_sim.NUMPY_SIMD_SWITCH): the
+    CLI re-executes itself with them off, after parsing its arguments, unless the user set the switch; an
+    in-process call (argv given) never re-executes."""
+    calls = []
+
+    def execve(path, args, env):
+        calls.append((args, env))
+        raise SystemExit(0)
+
+    monkeypatch.setattr(build_sim.os, "execve", execve)
+    monkeypatch.setattr(build_sim, "numpy_avx512", lambda: ["AVX512F", "AVX512_SKX"])
+    monkeypatch.delenv(NUMPY_SIMD_SWITCH, raising=False)
+    argv = ["forge-build-sim", "--tools", "book", "--settings", "9", "--episodes", "1", "--root", "/nonexistent/x",
+            "--repo-id", REPO]
+    monkeypatch.setattr(sys, "argv", argv)
+    with pytest.raises(SystemExit):
+        main()
+    (args, env), = calls
+    assert args[1:3] == ["-m", "forge_datasets.build_sim"] and args[3:] == argv[1:]
+    assert env[NUMPY_SIMD_SWITCH] == "AVX512F AVX512_SKX" and env["PATH"] == os.environ["PATH"]
+    monkeypatch.setenv(NUMPY_SIMD_SWITCH, "")  # the user's choice, even empty, is kept
+    assert env_without_numpy_avx512(os.environ) is None
+    monkeypatch.setattr(build_sim, "numpy_avx512", lambda: [])
+    monkeypatch.delenv(NUMPY_SIMD_SWITCH)
+    assert env_without_numpy_avx512(os.environ) is None  # nothing to switch off: no re-execution
+    with pytest.raises(SystemExit) as e:  # in-process: the bad setting's error, no re-execution
+        main(argv[1:])
+    assert e.value.code == 2 and len(calls) == 1
+
+
+@pytest.mark.skipif(not numpy_avx512(), reason="NumPy runs no AVX-512 kernels on this CPU")
+def test_numpy_honours_the_switch_the_cli_sets():
+    """Under the environment the CLI re-executes in, NumPy runs none of its AVX-512 kernels (and says nothing)."""
+    env = env_without_numpy_avx512({k: v for k, v in os.environ.items() if k != NUMPY_SIMD_SWITCH})
+    out = subprocess.run([sys.executable, "-W", "error", "-c",
+                          "from forge_datasets.build_sim import numpy_avx512; print(numpy_avx512())"],
+                         env=env, capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]", out.stderr
 
 
 def test_split_datasets_carry_only_their_tools_and_their_own_stats(built):
