@@ -83,32 +83,14 @@ def _read_attempts(group_dir: Path) -> list[dict]:
     return sorted(out, key=lambda a: a["attempt"])
 
 
-# NumPy picks its SIMD kernels once, at import, from what the CPU offers, and its AVX-512 kernels round some
-# results differently in the last bit from its AVX2 ones; MPPI's rollouts through MuJoCo's contacts grow that
-# bit into other demonstrations. Measured (docs/dataset.md, "Same command, another CPU"): the benchmark's
-# 64-px command gave content hash 9ad03b98 on an AVX-512 AMD EPYC and, on the same machine with NumPy's
-# AVX-512 kernels off, 8a27d4ff, the bytes of the two AVX2 EPYCs it was built on before. So the CLI runs a
-# build with them off, through NumPy's own switch, which is read only at import: it re-executes itself with
-# the variable set. Set the variable yourself (even to "") and it is left as it is.
-NUMPY_SIMD_SWITCH = "NPY_DISABLE_CPU_FEATURES"
-
-
 def numpy_avx512() -> list[str]:
     """NumPy's dispatched AVX-512 kernels that are on in this process: [] on a CPU without AVX-512 or with
-    them switched off."""
+    them switched off (`forge-build-sim` switches them off: build_sim_cli.py says why)."""
     try:
         from numpy._core._multiarray_umath import __cpu_dispatch__, __cpu_features__
     except ImportError:  # NumPy 1.x
         from numpy.core._multiarray_umath import __cpu_dispatch__, __cpu_features__
     return [f for f in __cpu_dispatch__ if f.startswith("AVX512") and __cpu_features__.get(f)]
-
-
-def env_without_numpy_avx512(env: dict) -> dict | None:
-    """The environment to re-execute a build in with NumPy's AVX-512 kernels off; None when nothing needs to
-    change (none is on, or `env` already sets NPY_DISABLE_CPU_FEATURES)."""
-    if NUMPY_SIMD_SWITCH in env or not (on := numpy_avx512()):
-        return None
-    return {**env, NUMPY_SIMD_SWITCH: " ".join(on)}
 
 
 def build_environment() -> dict:
@@ -397,10 +379,6 @@ def dataset_card_kwargs(builder: SimBuilder) -> dict:
 
 def main(argv: list[str] | None = None) -> None:
     args = sim_parser(__doc__, MPPIConfig()).parse_args(argv)
-    if argv is None and (env := env_without_numpy_avx512(os.environ)) is not None:
-        # the same bytes as on an AVX2 CPU (NUMPY_SIMD_SWITCH above); in-process calls (tests) keep theirs and
-        # meta/forge_build.json's `built_with.numpy_avx512` says which kernels a build ran with
-        os.execve(sys.executable, [sys.executable, "-m", "forge_datasets.build_sim", *sys.argv[1:]], env)
     quiet(args.verbose)
     try:
         check_sim_args(args)

@@ -867,6 +867,12 @@ def test_tables_2_and_3_judge_their_hypotheses_again_at_the_chosen_checkpoints()
     assert h4["H4"]["verdict"] == "contradicted" and h4["H4_chosen"]["verdict"] == "held"
     assert h4["H4_chosen"]["tests"]["6to1>4to3"]["a"].startswith("60/90") and h4["H4_chosen"]["tests"]["6to1>4to3"]["b"].startswith("30/90")
     assert h4["H4_chosen"]["tests"]["4to3>1to6"]["b"].startswith("30/270")
+    # each row was validated on its own training tools, and the section names them row by row
+    div["forge_4to3"]["chosen"]["validation"]["tools"] = ["hammer", "tobject", "pickaxe", "mustard"]
+    t4 = {**t, "table": "diversity", "methods": div, "hypotheses": h4}
+    page4 = chosen_markdown(t4, "this table", own_file=False)
+    assert "(per row: FORGE (1-to-6) hammer; FORGE (4-to-3) hammer, tobject, pickaxe, mustard; FORGE (6-to-1) hammer;" in page4
+    assert "(hammer; 10 rollouts" in page  # one list where every row shares it
     # a row without a chosen checkpoint: no judgement at the chosen checkpoints
     assert "H2_chosen" not in hypotheses("representation", {**rep, "fm": row(30)})
 

@@ -245,10 +245,14 @@ def chosen_markdown(t: dict, source: str, main: dict | None = None, own_file: bo
     commands = " and ".join(f"`forge-benchmark --table {t['table']} --methods {','.join(ms)} --seeds {ss} "
                             f"--steps {b['steps']} --validate-episodes {v['episodes_per_setting']}`"
                             for ss, ms in by_seeds.items())
+    # Table 3's rows train on 1, 4 or 6 tools: each is validated on its own
+    tools = {n: ", ".join(m["chosen"]["validation"]["tools"]) for n, m in rows.items()}
+    tools_said = (next(iter(tools.values())) if len(set(tools.values())) == 1
+                  else "per row: " + "; ".join(f"{LABELS.get(n, n)} {ts}" for n, ts in tools.items()))
     lines = [f"### Checkpoints chosen on the training tools ({source})\n",
              f"{commands}: every seed's run rolled out at "
              f"its checkpoints {', '.join(map(str, b['curve_steps']))} on new scenes of the tools it was trained on "
-             f"({', '.join(v['tools'])}; {v['episodes_per_setting']} rollouts per tool x setting from seed {v['seed']}; "
+             f"({tools_said}; {v['episodes_per_setting']} rollouts per tool x setting from seed {v['seed']}; "
              "the test tools never looked at), then tested on the unseen tools, as its last checkpoint is "
              f"({t['episodes_per_setting']} rollouts per tool x setting from seed {t['eval_seed']}), at the checkpoint "
              "that succeeded most there (ties: the later). Early stopping on validation rollouts, the choice a "

@@ -12,9 +12,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from forge_datasets import build_sim
-from forge_datasets.build_sim import (NUMPY_SIMD_SWITCH, BuildError, SimBuilder, env_without_numpy_avx512, group_seed,
-                                         main, numpy_avx512)
+from forge_datasets.build_sim import BuildError, SimBuilder, group_seed, main, numpy_avx512
+from forge_datasets.build_sim_cli import NUMPY_AVX512, NUMPY_SIMD_SWITCH
 from forge_datasets.dataset_format import dataset_identity, future_keypoints, read_splits, split_root
 from forge_datasets.mppi import REWARDS, MPPIConfig, Term
 from gym_toolhit import ToolHitEnv
@@ -130,45 +129,35 @@ def test_a_build_records_what_its_bytes_depend_on_outside_its_arguments(built, t
     assert dataset_identity(copy)["sha256"] == identity["sha256"]
 
 
-def test_the_cli_reexecutes_itself_with_numpy_avx512_off_unless_told(monkeypatch):
-    """NumPy's AVX-512 kernels give other demonstrations than its AVX2 ones (build_sim.NUMPY_SIMD_SWITCH): the
-    CLI re-executes itself with them off, after parsing its arguments, unless the user set the switch; an
-    in-process call (argv given) never re-executes."""
-    calls = []
-
-    def execve(path, args, env):
-        calls.append((args, env))
-        raise SystemExit(0)
-
-    monkeypatch.setattr(build_sim.os, "execve", execve)
-    monkeypatch.setattr(build_sim, "numpy_avx512", lambda: ["AVX512F", "AVX512_SKX"])
-    monkeypatch.delenv(NUMPY_SIMD_SWITCH, raising=False)
-    argv = ["forge-build-sim", "--tools", "book", "--settings", "9", "--episodes", "1", "--root", "/nonexistent/x",
-            "--repo-id", REPO]
-    monkeypatch.setattr(sys, "argv", argv)
-    with pytest.raises(SystemExit):
-        main()
-    (args, env), = calls
-    assert args[1:3] == ["-m", "forge_datasets.build_sim"] and args[3:] == argv[1:]
-    assert env[NUMPY_SIMD_SWITCH] == "AVX512F AVX512_SKX" and env["PATH"] == os.environ["PATH"]
-    monkeypatch.setenv(NUMPY_SIMD_SWITCH, "")  # the user's choice, even empty, is kept
-    assert env_without_numpy_avx512(os.environ) is None
-    monkeypatch.setattr(build_sim, "numpy_avx512", lambda: [])
-    monkeypatch.delenv(NUMPY_SIMD_SWITCH)
-    assert env_without_numpy_avx512(os.environ) is None  # nothing to switch off: no re-execution
-    with pytest.raises(SystemExit) as e:  # in-process: the bad setting's error, no re-execution
-        main(argv[1:])
-    assert e.value.code == 2 and len(calls) == 1
+CHILD = """
+import os, sys
+from forge_datasets import build_sim_cli
+numpy_first = "numpy" in sys.modules
+try:  # parses, imports NumPy and the builder, then stops on the bad setting
+    build_sim_cli.main(["--tools", "book", "--settings", "9", "--episodes", "1", "--root", "/nonexistent/x",
+                        "--repo-id", "local/x"])
+except SystemExit as e:
+    code = e.code
+from forge_datasets.build_sim import numpy_avx512
+print(numpy_first, code, repr(os.environ.get("NPY_DISABLE_CPU_FEATURES")), numpy_avx512())
+"""
 
 
-@pytest.mark.skipif(not numpy_avx512(), reason="NumPy runs no AVX-512 kernels on this CPU")
-def test_numpy_honours_the_switch_the_cli_sets():
-    """Under the environment the CLI re-executes in, NumPy runs none of its AVX-512 kernels (and says nothing)."""
-    env = env_without_numpy_avx512({k: v for k, v in os.environ.items() if k != NUMPY_SIMD_SWITCH})
-    out = subprocess.run([sys.executable, "-W", "error", "-c",
-                          "from forge_datasets.build_sim import numpy_avx512; print(numpy_avx512())"],
-                         env=env, capture_output=True, text=True, check=True)
-    assert out.stdout.strip() == "[]", out.stderr
+def test_the_cli_turns_numpy_avx512_off_before_numpy_loads_unless_told():
+    """NumPy's AVX-512 kernels give other demonstrations than its AVX2 ones (build_sim_cli.py): forge-build-sim's
+    entry point sets NumPy's switch before NumPy is first imported, so none of them runs (on a CPU without
+    AVX-512 there is none to run); a value the user set, even empty, is kept, and NumPy then runs what it would."""
+    from importlib.metadata import entry_points
+
+    assert entry_points(group="console_scripts")["forge-build-sim"].value == "forge_datasets.build_sim_cli:main"
+    env = {k: v for k, v in os.environ.items() if k != NUMPY_SIMD_SWITCH}
+
+    def child(**extra):
+        out = subprocess.run([sys.executable, "-c", CHILD], env={**env, **extra}, capture_output=True, text=True)
+        assert out.returncode == 0, out.stderr[-2000:]
+        return out.stdout.strip()
+    assert child() == f"False 2 {NUMPY_AVX512!r} []"
+    assert child(**{NUMPY_SIMD_SWITCH: ""}) == f"False 2 '' {numpy_avx512()}"  # this process: the switch unset
 
 
 def test_split_datasets_carry_only_their_tools_and_their_own_stats(built):
