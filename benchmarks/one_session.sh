@@ -1,8 +1,14 @@
 #!/bin/bash
 # Does Table 1's FORGE and FM rows, dataset build included, fit one session on this machine?
 #
-#     bash benchmarks/one_session.sh [LOG]      (default outputs/one_session.log), then
+#     bash benchmarks/one_session.sh [LOG [FORGE-BENCHMARK OPTIONS...]]   (default outputs/one_session.log), then
 #     python benchmarks/one_session.py --log LOG
+#
+# Options after LOG are appended to the benchmark command (argparse: the last one given wins), e.g. the table at
+# 8000 steps into its own files, so that the page's 4000-step table is left as it is:
+#     bash benchmarks/one_session.sh outputs/one_session_8000.log --steps 8000 --save-freq 2000 \
+#         --results-dir outputs/one_session_8000 --docs outputs/one_session_8000/benchmark.md \
+#         --figure outputs/one_session_8000/benchmark.png
 #
 # Runs the two commands at the top of docs/benchmark.md, verbatim, from the repository root (a fresh
 # clone: no dataset, no runs under outputs/benchmark), stamping the wall clock before and after each into
@@ -12,14 +18,16 @@
 set -uo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 LOG="${1:-outputs/one_session.log}"
+shift $(( $# > 0 ? 1 : 0 ))
 mkdir -p "$(dirname "$LOG")"
 stamp() { echo "$1 $(date -u +%FT%TZ) $(date +%s)" >> "$LOG"; }
 : > "$LOG"
 echo "machine $(nproc) cores, $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | xargs)" >> "$LOG"
+echo "options $*" >> "$LOG"
 stamp "START build"
 forge-build-sim --tools all --settings 1,2,3 --episodes 10 --image-size 64 --root data/toolhit64 --repo-id local/toolhit64
 stamp "END build rc=$?"
 forge-benchmark --dataset data/toolhit64 --out outputs/benchmark --table main --methods forge,fm \
     --steps 4000 --seeds 1000,1001,1002 --episodes-per-setting 30 --save-freq 1000 \
-    --validate-episodes 10 --results-dir benchmarks/results --docs docs/benchmark.md --figure docs/figures/benchmark.png
+    --validate-episodes 10 --results-dir benchmarks/results --docs docs/benchmark.md --figure docs/figures/benchmark.png "$@"
 stamp "END benchmark rc=$?"
