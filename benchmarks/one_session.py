@@ -4,6 +4,15 @@
     python benchmarks/one_session.py --log outputs/one_session.log [--results benchmarks/results/benchmark_main.json]
                                      [--reference FILE] [--json benchmarks/results/one_session.json]
 
+The table at another budget, into its own files (one_session.sh passes the options after LOG on):
+    bash benchmarks/one_session.sh outputs/one_session_8000.log --steps 8000 --save-freq 2000 \
+        --results-dir outputs/one_session_8000 --docs outputs/one_session_8000/benchmark.md \
+        --figure outputs/one_session_8000/benchmark.png
+    python benchmarks/one_session.py --log outputs/one_session_8000.log \
+        --results outputs/one_session_8000/benchmark_main.json \
+        --reference benchmarks/results/benchmark_main_steps8000_build_8a27d4ff.json \
+        --json benchmarks/results/one_session_steps8000.json
+
 From LOG's stamps (`START build`, `END build`, `END benchmark`, each with the epoch second): the wall
 clock of the dataset build, of `forge-benchmark` and of both; from the benchmark's JSON: the wall clock
 of every training run (stage 1, forge and fm per seed) and lerobot-eval's own clock per method (two
@@ -38,11 +47,12 @@ def stamps(log: Path) -> dict:
         raise SystemExit(f"error: {log} has no {', '.join(missing)} stamp: the run has not finished (or LOG is not "
                          f"benchmarks/one_session.sh's); let it finish, then rerun this")
     machine = re.search(r"^machine (.+)$", text, re.M)
+    options = re.search(r"^options ?(.*)$", text, re.M)  # what one_session.sh passed on to the benchmark
     t0, t1, t2 = (found[k][0] for k in need)
     return {"started": found["START build"][1], "finished": found["END benchmark"][1],
             "build_s": t1 - t0, "benchmark_s": t2 - t1, "total_s": t2 - t0,
             "rc": {"build": int(found["END build"][2]), "benchmark": int(found["END benchmark"][2])},
-            "machine": machine.group(1) if machine else None}
+            "machine": machine.group(1) if machine else None, "options": options.group(1).strip() if options else ""}
 
 
 def this_machine() -> str:
@@ -117,8 +127,12 @@ def main() -> None:
     same = {name: mine[name] == theirs.get(name) for name in mine}
     seeds_same = {name: {seed: seed_same(mine[name], theirs.get(name), seed) for seed in mine[name]["seeds"]}
                   for name in mine}
+    extra = " ".join(f"--{k} {getattr(args, k).as_posix()}" for k in ("results", "reference", "json")
+                     if getattr(args, k) and getattr(args, k) != p.get_default(k))
     out = {
-        "command": "bash benchmarks/one_session.sh LOG && python benchmarks/one_session.py --log LOG",
+        "command": " ".join(x for x in ("bash benchmarks/one_session.sh LOG", wall["options"], "&& python "
+                                        "benchmarks/one_session.py --log LOG", extra) if x),
+        "json": args.json.as_posix(),
         "python_machine": platform.machine(), **wall, "note": args.note,
         "training_wall_s": runs, "training_total_s": sum(runs.values()),
         "evaluation": evals, "evaluation_clock_total_s": sum(e["eval_s"] for e in evals.values()),

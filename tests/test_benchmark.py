@@ -709,7 +709,8 @@ def test_a_variant_of_several_seeds_is_pooled_against_the_same_seeds():
 
 def test_the_tables_wall_clock_counts_the_time_spent_in_it(tmp_path):
     """A run reused from an earlier session and the hours between sessions are not time the table took:
-    its wall clock is the union of its training and evaluation intervals, overlaps counted once."""
+    its wall clock is the union of its training and evaluation intervals, overlaps counted once; a run's
+    evaluations are its own (any checkpoint, env tag or rollout set), not those of a run named after it."""
     import os
     from types import SimpleNamespace
 
@@ -724,22 +725,57 @@ def test_the_tables_wall_clock_counts_the_time_spent_in_it(tmp_path):
     at(tmp_path / "runs" / "forge" / "benchmark_wall_s.json", t0 + 10_000 + 60, json.dumps({"wall_s": 60}))
     for tool, end in (("scoop", 30), ("shoe", 40)):  # two evaluations at once, 30 s each: 40 s of clock
         at(tmp_path / "eval" / "forge" / tool / "eval_info.json", t0 + 10_060 + end, json.dumps({"overall": {"eval_s": 30}}))
+    at(tmp_path / "eval" / "forge@2000_val" / "hammer" / "eval_info.json", t0 + 10_200, json.dumps({"overall": {"eval_s": 20}}))
+    for other in ("forge_full", "forge_seed1001@2000_val", "forge_1to6"):  # other runs, one hour later
+        at(tmp_path / "eval" / other / "book" / "eval_info.json", t0 + 13_700, json.dumps({"overall": {"eval_s": 100}}))
     wall = benchmark_wall(SimpleNamespace(out=tmp_path), {"stage1", "forge"})
-    assert wall["wall_s"] == pytest.approx(100 + 60 + 40) and wall["span_s"] == pytest.approx(10_100)
+    assert wall["wall_s"] == pytest.approx(100 + 60 + 40 + 20) and wall["span_s"] == pytest.approx(10_200)
     assert benchmark_wall(SimpleNamespace(out=tmp_path / "none"), {"forge"}) == {}
-    # rows added by a later invocation (--methods atm): the merged table counts the kept rows' time too,
-    # from the old table's intervals (another --out) and from the kept runs' files in this one
+    # rows added by a later invocation (--methods atm) into a table whose --out holds other tables' runs too:
+    # the merged table counts the kept rows' time (the old table's intervals) and this invocation's runs', no other
     from lerobot_policy_forge.benchmark.runner import merge_rows
 
     at(tmp_path / "runs" / "atm" / "benchmark_wall_s.json", t0 + 20_000 + 50, json.dumps({"wall_s": 50}))
     table = {"table": "main", "preset": "cpu", "config_version": 2, "budget": {"steps": 4000, "stage1_steps": 8000}}
     old = {**table, "methods": {"fm": {}}, "training": {"fm": {}}, "evaluation": {},
            "wall": {"wall_s": 30, "intervals": [[t0 - 5_000, t0 - 4_970]]}}  # fm, trained in another --out
-    new = {**table, "methods": {"atm": {}}, "training": {"atm": {}, "stage1": {}, "forge": {}}, "evaluation": {},
-           "wall": benchmark_wall(SimpleNamespace(out=tmp_path), {"atm"})}
+    new = {**table, "methods": {"atm": {}}, "training": {"atm": {}}, "evaluation": {},
+           "wall": benchmark_wall(SimpleNamespace(out=tmp_path), {"atm"}, eval_files=[])}
     assert new["wall"]["wall_s"] == pytest.approx(50)
     merged = merge_rows(old, new, tmp_path)["wall"]
-    assert merged["wall_s"] == pytest.approx(30 + 100 + 60 + 40 + 50) and merged["span_s"] == pytest.approx(25_050)
+    assert merged["wall_s"] == pytest.approx(30 + 50) and merged["span_s"] == pytest.approx(25_050)
+    # a table written before the intervals were kept: its runs' files in this --out are read instead
+    legacy = {**old, "training": {"forge": {}}, "evaluation": {"forge": {}}, "wall": {"wall_s": 200}}
+    assert merge_rows(legacy, new, tmp_path)["wall"]["wall_s"] == pytest.approx(60 + 40 + 20 + 50)
+
+
+def test_merged_rows_bring_the_training_records_of_their_own_runs_alone(tmp_path, capsys):
+    """A row merged into a table (--methods dp) records its own runs' timings, not every System 2 of the
+    --out; a row acting on another System 2 than the table recorded (retrained for Table 3 in a shared
+    --out) keeps the table's record and adds its own under a name that says which rows it serves."""
+    from types import SimpleNamespace
+
+    from lerobot_policy_forge.benchmark.runner import merge_rows, table_runs
+
+    args = SimpleNamespace(out=tmp_path, preset="cpu", keypoint_history="absolute", keypoint_shift=0,
+                           keypoint_steps=None, seeds=[1000, 1001], train_seed=1000)
+    assert table_runs(["dp"], args) == {"dp", "dp_seed1001"}
+    assert table_runs(["forge_full"], args) == {"forge_full", "forge_full_seed1001", "stage1"}
+    assert table_runs(["atm", "fm"], args) == {"atm", "atm_seed1001", "stage1_atm", "fm", "fm_seed1001"}
+    table = {"table": "main", "preset": "cpu", "config_version": 2, "budget": {"steps": 8000, "stage1_steps": 16000}}
+    old = {**table, "methods": {"forge": {}, "fm": {}},
+           "training": {"stage1": {"wall_s": 1500.0}, "forge": {"wall_s": 1200.0}, "fm": {"wall_s": 1100.0}}}
+    dp = {**table, "budget": {**table["budget"], "seeds": [1000]}, "methods": {"dp": {}},
+          "training": {"dp": {"wall_s": 3800.0}}}
+    t = merge_rows(old, dp, tmp_path)
+    assert t["training"] == {**old["training"], "dp": {"wall_s": 3800.0}}
+    full = {**dp, "methods": {"forge_full": {}}, "training": {"forge_full": {"wall_s": 500.0}, "stage1": {"wall_s": 700.0}}}
+    t = merge_rows(old, full, tmp_path)
+    assert t["training"]["stage1"] == {"wall_s": 1500.0}
+    assert t["training"]["stage1 (for forge_full, seeds 1000)"] == {"wall_s": 700.0}
+    assert "is not the run the table recorded" in capsys.readouterr().out
+    same = {**full, "training": {"forge_full": {"wall_s": 500.0}, "stage1": {"wall_s": 1500.0}}}
+    assert set(merge_rows(old, same, tmp_path)["training"]) == {"stage1", "forge", "fm", "forge_full"}
 
 
 def test_a_p_value_too_small_for_three_decimals_reads_below_a_thousandth():
@@ -926,3 +962,36 @@ def test_the_one_session_paragraph_says_whether_the_timed_run_chose_checkpoints(
     assert "the rates differed on seed 1000, the same on 1001, 1002 (" in differed
     assert "the rates were the same (" in one_session_markdown({**timed, "seeds_same_as_reference": by_seed,
                                                                  "rates_same_as_reference": {"forge": True, "fm": True}})
+    # the page's commands run at another budget (options one_session.sh passed on) say so, and which file they wrote
+    opts = "--steps 8000 --save-freq 2000 --results-dir outputs/s8"
+    other = one_session_markdown({**timed, "budget": {**timed["budget"], "steps": 8000}, "options": opts,
+                                  "command": f"bash benchmarks/one_session.sh LOG {opts} && python benchmarks/one_session.py "
+                                             "--log LOG --json benchmarks/results/one_session_steps8000.json",
+                                  "json": "benchmarks/results/one_session_steps8000.json"})
+    assert other.startswith("**One session at 8000 steps.**") and f"with `{opts}` after them" in other
+    assert f"`bash benchmarks/one_session.sh LOG {opts}`" in other
+    assert other.rstrip().endswith("writes `benchmarks/results/one_session_steps8000.json`.")
+    assert one_session_markdown(timed).startswith("**One session.** The two commands at the top of this page, run")
+
+
+def test_the_one_session_log_gives_each_part_its_wall_clock_and_the_options_passed_on(tmp_path):
+    """benchmarks/one_session.sh's log: the build's and the benchmark's wall clock from the stamps, the
+    options after LOG (the table at another budget), none in a log written before they were passed on; a log
+    of a run that has not finished is refused, naming what is missing."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("one_session", Path(__file__).parents[1] / "benchmarks/one_session.py")
+    one_session = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(one_session)
+    body = ("START build 2026-12-24T05:39:39Z 1000\nEND build rc=0 2026-12-24T05:49:39Z 1600\n"
+            "END benchmark rc=0 2026-12-24T07:19:39Z 7000\n")
+    log = tmp_path / "log"
+    log.write_text("machine 2 cores, AMD EPYC\noptions --steps 8000 --save-freq 2000\n" + body)
+    w = one_session.stamps(log)
+    assert (w["build_s"], w["benchmark_s"], w["total_s"]) == (600, 5400, 6000)
+    assert w["options"] == "--steps 8000 --save-freq 2000" and w["machine"] == "2 cores, AMD EPYC"
+    log.write_text("machine 2 cores, AMD EPYC\n" + body)
+    assert one_session.stamps(log)["options"] == ""
+    log.write_text("machine 2 cores, AMD EPYC\n" + body.splitlines()[0] + "\n")
+    with pytest.raises(SystemExit, match="no END build, END benchmark stamp"):
+        one_session.stamps(log)

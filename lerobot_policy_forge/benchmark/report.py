@@ -654,8 +654,12 @@ def one_session_markdown(o: dict) -> str:
     where = f" (`{o['reference_file']}`)" if o.get("reference_file") else ""
     choice = (f"with checkpoint choice (`--validate-episodes {b['validate_episodes']}`)" if b.get("validate_episodes")
               else "without checkpoint choice (no `--validate-episodes`, the page's command when it ran)")
-    return (f"**One session.** The two commands at the top of this page, run from a fresh checkout by "
-            f"`bash benchmarks/one_session.sh LOG` ({o['machine']}; {o['started']} to {o['finished']}{note}), "
+    options = f" with `{o['options']}` after them" if o.get("options") else ""
+    script = o.get("command", "").split(" && ")[0] or "bash benchmarks/one_session.sh LOG"
+    summary = o.get("command", "").split(" && ")[-1] if o.get("options") else "python benchmarks/one_session.py --log LOG"
+    return (f"**One session{f' at {b['steps']} steps' if o.get('options') else ''}.** The two commands at the top "
+            f"of this page{options}, run from a fresh checkout by "
+            f"`{script}` ({o['machine']}; {o['started']} to {o['finished']}{note}), "
             f"{b.get('steps', '?')} steps, seeds {', '.join(map(str, b.get('seeds', [])))}, {choice}: "
             f"the build {h(o['build_s'])}, the benchmark {h(o['benchmark_s'])} (training runs, min: {train}; "
             f"{o['evaluation_clock_total_s'] / 60:.0f} min of lerobot-eval's clock, 2 at a time), "
@@ -666,7 +670,7 @@ def one_session_markdown(o: dict) -> str:
             f"at {o['reference_commit'][:7]}{where}; the rates {'were the same' if same else 'differed'}{which} "
             f"({', '.join(f'{k} {v['overall']}' for k, v in o['rates'].items())}; committed then: "
             f"{', '.join(f'{k} {v['overall']}' for k, v in o['reference_rates'].items() if v)}){chosen}. "
-            f"`python benchmarks/one_session.py --log LOG` writes `benchmarks/results/one_session.json`.\n")
+            f"`{summary}` writes `{o.get('json', 'benchmarks/results/one_session.json')}`.\n")
 
 
 def write_report(results_dir: Path, docs: Path, figure: Path) -> None:
@@ -752,9 +756,9 @@ def write_report(results_dir: Path, docs: Path, figure: Path) -> None:
         if name == "main":
             parts.append(across_builds_markdown(results_dir, t))
             parts.append(other_builds_markdown(t, results_dir))
-        session = Path(results_dir) / "one_session.json"
-        if name == "main" and session.exists():
-            parts.append(one_session_markdown(json.loads(session.read_text())))
+        if name == "main":  # one_session.json: the page's commands; one_session_*.json: them at other budgets
+            for session in sorted(Path(results_dir).glob("one_session*.json")):
+                parts.append(one_session_markdown(json.loads(session.read_text())))
         if name == "main":
             parts.append(across_budgets_markdown(results_dir))
     speed = Path(results_dir) / "training_speed.json"

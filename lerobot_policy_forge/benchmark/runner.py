@@ -216,14 +216,31 @@ def merge_rows(old: dict, new: dict, out: Path) -> dict:
         elif dropped := sorted(set(v.get("seeds", {})) - set(rows[k].get("seeds", {}))):
             print(f"note: {k}: the earlier table's seeds {', '.join(dropped)} are replaced (this run has {why_not}); "
                   "rerun them with this run's options to pool them", flush=True)
-    merged = {**new, "methods": {**kept, **rows}, "training": {**old.get("training", {}), **new["training"]},
+    # the training record of every row: this invocation's runs over the old table's, except a System 2 run
+    # (stage1, stage1_atm: shared by rows) that this --out holds in another version than the one the table
+    # recorded (retrained on another machine, or for another table in a shared --out): the old record stays,
+    # it is what the kept rows acted on, and this one is added under a name that says which rows it serves
+    training, shared = dict(old.get("training", {})), {d for r in all_runs.values() for d in r.needs}
+    for r, s in new["training"].items():
+        if r in shared and r in training and training[r] != s:
+            users = [k for k in new["methods"] if k in all_methods and r in all_runs[all_methods[k].run].needs]
+            label = f"{r} (for {', '.join(users)}, seeds {', '.join(map(str, nb.get('seeds', [])))})"
+            print(f"note: this --out's {r} is not the run the table recorded; the table keeps that one's timings and "
+                  f"adds this one's as '{label}'", flush=True)
+            training[label] = s
+        else:
+            training[r] = s
+    merged = {**new, "methods": {**kept, **rows}, "training": training,
               "evaluation": {**old.get("evaluation", {}), **new.get("evaluation", {})}}
     # the seeds the table's runs were trained on, over every invocation whose rows it holds
     merged["budget"] = {**nb, "seeds": sorted(set(ob.get("seeds", [])) | set(nb.get("seeds", [])))}
-    # the wall clock of every row kept, not of this invocation's alone: the old table's intervals, and its
-    # runs' files where they are in this --out (a table written before the intervals were kept)
+    # the wall clock of every row kept, not of this invocation's alone: the old table's intervals and this
+    # invocation's (its own runs' alone, not every run of a shared --out); a table written before the
+    # intervals were kept has its runs' files read where they are in this --out
     earlier = old.get("wall", {}).get("intervals", []) + new.get("wall", {}).get("intervals", [])
-    merged["wall"] = benchmark_wall(SimpleNamespace(out=out), set(merged["training"]) | set(merged["evaluation"]), earlier)
+    legacy = set() if old.get("wall", {}).get("intervals") else \
+        set(old.get("training", {})) | set(old.get("evaluation", {}))
+    merged["wall"] = benchmark_wall(SimpleNamespace(out=out), legacy, earlier)
     return merged
 
 
@@ -394,11 +411,23 @@ def budget(args) -> dict:
             "note": "every action policy trains --steps at --batch-size; FORGE's and ATM-style's System 2 "
                     "(stage 1) --stage1-steps on the action-free data besides"}
 
+def table_runs(names: list[str], args) -> set[str]:
+    """The training runs the rows `names` use: each seed's own run and the System 2 runs it reads (stage1,
+    stage1_atm), no other run of a shared --out (Table 3's, or a System 2 no row of this invocation acts on),
+    so that rows merged into a table bring the timings of their own runs alone."""
+    all_runs, all_methods = runs(args.out, args.preset, args.keypoint_history, args.keypoint_shift,
+                                 args.keypoint_steps), methods(args.out)
+    used = set()
+    for n in names:
+        run = all_runs[all_methods[n].run]
+        used |= set(run.needs) | {seeded_name(run.name, s, args) for s in args.seeds}
+    return used
+
+
 def build_table(table: str, names: list[str], args, evaluated: dict[str, dict]) -> dict:
     ms = {n: evaluated[n] for n in names if n in evaluated}
     speed = {}
-    own = {seeded_name(methods(args.out)[n].run, s, args) for n in names for s in args.seeds}
-    for r in sorted(own | ({"stage1", "stage1_atm"} if table == "main" else set())):
+    for r in sorted(table_runs(names, args)):
         run_dir = args.out / "runs" / r
         if (run_dir / "benchmark_wall_s.json").exists():
             speed[r] = {**log_speed(args.out / "logs" / f"{r}.log"),
@@ -455,11 +484,13 @@ def run_table(table: str, names: list[str], args) -> dict:
     val: dict[str, dict[int, dict[int, list]]] = {n: {} for n in names}  # method -> seed -> step -> cells
     chosen: dict[str, dict[int, tuple[int, list]]] = {n: {} for n in names}  # method -> seed -> (step, test cells)
     evaluation: dict[str, dict] = {}  # run -> lerobot-eval's own seconds, rollouts
+    eval_files: list[Path] = []  # every eval_info.json this invocation's rows read, for the wall clock
 
     def run_jobs(jobs: list[tuple]) -> list[Path]:
         """jobs: (method, tool, run, step, episodes, kind), --eval-jobs at a time; their clock counted."""
         with ThreadPoolExecutor(args.eval_jobs) as pool:
             done = list(pool.map(lambda j: evaluate(all_methods[j[0]], j[1], args, *j[2:]), jobs))
+        eval_files.extend(done)
         for (_, _, run, *_), info in zip(jobs, done):
             e = evaluation.setdefault(run, {"eval_s": 0.0, "rollouts": 0, "lerobot_eval_calls": 0})
             overall = json.loads(info.read_text())["overall"]
@@ -522,26 +553,32 @@ def run_table(table: str, names: list[str], args) -> dict:
             evaluated[n]["chosen"] = chosen_row(val[n], chosen[n], validation_tools(run), args)
     t = build_table(table, names, args, evaluated)
     t["evaluation"] = evaluation
-    t["wall"] = benchmark_wall(args, set(evaluation) | set(t["training"]))
+    t["wall"] = benchmark_wall(args, set(t["training"]), eval_files=eval_files)
     return t
 
 
-def benchmark_wall(args, run_names: set[str], earlier: list | tuple = ()) -> dict:
+def benchmark_wall(args, run_names: set[str], earlier: list | tuple = (), eval_files: list[Path] | None = None) -> dict:
     """The benchmark's wall clock, from its files: the union of its runs' training intervals (each run's
     benchmark_wall_s.json, ending when it was written) and its evaluations' (lerobot-eval's own clock,
     ending when eval_info.json was written), so that a run reused from an earlier session, or the hours
     between two sessions, are not counted as time this table took; `span_s`: first start to last end.
     The intervals are kept (`intervals`), so that a table merged from several invocations (`earlier`: the
-    intervals of the rows it keeps) counts the time of all of them, once."""
+    intervals of the rows it keeps) counts the time of all of them, once. `eval_files`: the evaluations to
+    count (None: every evaluation of `run_names` in OUT, at any checkpoint, with any env tag)."""
     spans = [tuple(s) for s in earlier]
+    if eval_files is None:
+        tag = {r: re.compile(rf"{re.escape(r)}({'|'.join(map(re.escape, EVAL_TAGS.values()))})*(@\d+)?(_val|_chosen)?")
+               for r in run_names}  # run forge's evaluations, not forge_full's or forge_seed1001's
+        eval_files = [f for f in (args.out / "eval").glob("*/*/eval_info.json")
+                      if any(t.fullmatch(f.parent.parent.name) for t in tag.values())]
     for r in run_names:
         wall = args.out / "runs" / r / "benchmark_wall_s.json"
         if wall.exists():
             end = wall.stat().st_mtime
             spans.append((end - json.loads(wall.read_text())["wall_s"], end))
-        for f in (args.out / "eval").glob(f"{r}*/*/eval_info.json"):  # its checkpoints' too; the union counts each once
-            end = f.stat().st_mtime
-            spans.append((end - json.loads(f.read_text())["overall"].get("eval_s", 0.0), end))
+    for f in sorted(set(eval_files)):  # a checkpoint evaluated twice in one invocation counts once
+        end = f.stat().st_mtime
+        spans.append((end - json.loads(f.read_text())["overall"].get("eval_s", 0.0), end))
     if not spans:
         return {}
     union: list[list[float]] = []
