@@ -93,6 +93,29 @@ def numpy_avx512() -> list[str]:
     return [f for f in __cpu_dispatch__ if f.startswith("AVX512") and __cpu_features__.get(f)]
 
 
+def openblas_core() -> str | None:
+    """The kernels NumPy's OpenBLAS runs in this process (its core name: "Zen", "Haswell", "SkylakeX", ...),
+    read from the library NumPy ships; None where NumPy links another BLAS or the name cannot be read.
+    (threadpoolctl reports it too, but is not a dependency of ours.)"""
+    import ctypes
+
+    import numpy
+
+    libs = Path(numpy.__file__).parent.with_name("numpy.libs")
+    for so in sorted(libs.glob("lib*openblas*.so*")) if libs.is_dir() else []:
+        try:
+            lib = ctypes.CDLL(str(so))
+        except OSError:
+            continue
+        for name in ("scipy_openblas_get_corename64_", "scipy_openblas_get_corename", "openblas_get_corename64_",
+                     "openblas_get_corename"):
+            f = getattr(lib, name, None)
+            if f is not None:
+                f.restype = ctypes.c_char_p
+                return f().decode()
+    return None
+
+
 def build_environment() -> dict:
     """What a build's bytes depend on besides its arguments, written to meta/forge_build.json as `built_with`:
     MPPI's rollouts pass through MuJoCo's contacts, where another MuJoCo release or another CPU's floating
@@ -110,7 +133,8 @@ def build_environment() -> dict:
     except OSError:  # not Linux
         cpu["model name"] = platform.processor()
     return {"mujoco": mujoco.__version__, "numpy": np.__version__, "python": platform.python_version(),
-            "machine": platform.machine(), "cpu": cpu, "numpy_avx512": numpy_avx512()}
+            "machine": platform.machine(), "cpu": cpu, "numpy_avx512": numpy_avx512(),
+            "openblas_core": openblas_core()}
 
 
 class SimBuilder:

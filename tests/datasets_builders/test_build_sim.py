@@ -138,26 +138,47 @@ try:  # parses, imports NumPy and the builder, then stops on the bad setting
                         "--repo-id", "local/x"])
 except SystemExit as e:
     code = e.code
-from forge_datasets.build_sim import numpy_avx512
+from forge_datasets.build_sim import numpy_avx512, openblas_core
 print(numpy_first, code, repr(os.environ.get("NPY_DISABLE_CPU_FEATURES")), numpy_avx512())
+print(repr(os.environ.get("OPENBLAS_CORETYPE")), openblas_core())
 """
 
 
 def test_the_cli_turns_numpy_avx512_off_before_numpy_loads_unless_told():
-    """NumPy's AVX-512 kernels give other demonstrations than its AVX2 ones (build_sim_cli.py): forge-build-sim's
-    entry point sets NumPy's switch before NumPy is first imported, so none of them runs (on a CPU without
-    AVX-512 there is none to run); a value the user set, even empty, is kept, and NumPy then runs what it would."""
+    """NumPy's and OpenBLAS's AVX-512 kernels give other demonstrations than their AVX2 ones (build_sim_cli.py):
+    forge-build-sim's entry point sets NumPy's switch before NumPy is first imported, so none of NumPy's runs
+    (on a CPU without AVX-512 there is none to run), and holds OpenBLAS to its Haswell kernels on an x86 CPU
+    with AVX2; a value the user set, even empty, is kept, and the library then runs what it would."""
     from importlib.metadata import entry_points
 
+    from forge_datasets.build_sim import openblas_core
+    from forge_datasets.build_sim_cli import OPENBLAS_AVX2, OPENBLAS_SWITCH, avx2_x86
+
     assert entry_points(group="console_scripts")["forge-build-sim"].value == "forge_datasets.build_sim_cli:main"
-    env = {k: v for k, v in os.environ.items() if k != NUMPY_SIMD_SWITCH}
+    env = {k: v for k, v in os.environ.items() if k not in (NUMPY_SIMD_SWITCH, OPENBLAS_SWITCH)}
 
     def child(**extra):
         out = subprocess.run([sys.executable, "-c", CHILD], env={**env, **extra}, capture_output=True, text=True)
         assert out.returncode == 0, out.stderr[-2000:]
-        return out.stdout.strip()
-    assert child() == f"False 2 {NUMPY_AVX512!r} []"
-    assert child(**{NUMPY_SIMD_SWITCH: ""}) == f"False 2 '' {numpy_avx512()}"  # this process: the switch unset
+        return out.stdout.strip().splitlines()
+    numpy_line, blas_line = child()
+    assert numpy_line == f"False 2 {NUMPY_AVX512!r} []"
+    ours = openblas_core()  # this process: the switches unset
+    if avx2_x86() and ours is not None:
+        assert blas_line == f"{OPENBLAS_AVX2!r} Haswell"
+    numpy_line, blas_line = child(**{NUMPY_SIMD_SWITCH: "", OPENBLAS_SWITCH: ""})
+    assert numpy_line == f"False 2 '' {numpy_avx512()}" and blas_line == f"'' {ours}"
+
+
+def test_openblas_is_held_only_where_its_avx2_kernels_run(tmp_path):
+    from forge_datasets.build_sim_cli import avx2_x86
+
+    cpu = tmp_path / "cpuinfo"
+    cpu.write_text("processor\t: 0\nflags\t\t: fpu sse2 avx avx2 fma avx512f\n\nprocessor\t: 1\nflags\t\t: fpu\n")
+    assert avx2_x86(cpu)
+    cpu.write_text("processor\t: 0\nflags\t\t: fpu sse2 avx fma\n")  # no AVX2: OpenBLAS chooses
+    assert not avx2_x86(cpu)
+    assert not avx2_x86(tmp_path / "none")  # not Linux
 
 
 def test_split_datasets_carry_only_their_tools_and_their_own_stats(built):
