@@ -400,6 +400,18 @@ def test_a_runs_name_means_one_seed_in_every_invocation_and_a_reused_run_of_anot
         check_seed(seeded(fm, 1001, later), saved.parents[3], later)
 
 
+def test_every_system1_run_spells_out_its_keypoint_condition(tmp_path):
+    """The rows that condition System 1 on keypoints name their condition in their flags, so that the policy's
+    default (the fuller condition since 2026-12-24) never changes what a committed row was trained as: the
+    plan alone for FORGE's rows and Table 3's, x_t and the initial points for forge_full and fm_keypoints."""
+    from lerobot_policy_forge.benchmark.spec import FULL_CONDITION, PLAN_ONLY, runs
+
+    all_runs = runs(tmp_path, "cpu")
+    told = lambda cond: {n for n, r in all_runs.items() if all(f in r.flags for f in cond)}  # noqa: E731
+    assert told(PLAN_ONLY) == {"forge", "forge_1to6", "forge_6to1"}
+    assert told(FULL_CONDITION) == {"forge_full", "fm_keypoints"}
+
+
 def test_keypoint_steps_reach_every_run_that_acts_on_system_2s_plans_and_a_reused_run_is_checked(tmp_path):
     """--keypoint-steps N samples the plans FORGE and ATM-style act on in N steps; a finished run in OUT
     sampled another way is refused, not relabelled; the rows record how their plans were sampled."""
@@ -576,9 +588,19 @@ def test_across_budgets_compares_each_method_budget_to_budget_on_common_seeds(tm
     assert "**FORGE**, last checkpoints, budget to budget: 4000 -> 8000 steps (seed 1): 80/270 -> 82/270" in page
     assert "FORGE at 4000 steps, the last checkpoints, 150/540" in page
     assert (f"FORGE at 8000 steps, the last checkpoints, 82/270, against each other row at its last checkpoints and "
-            f"at its chosen ones (one-sided two-proportion z-test that FORGE is higher, all of each row's seeds): "
+            f"at its chosen ones (one-sided two-proportion z-test that it is higher, all of each row's seeds): "
             f"FM at 4000 steps 132/540 (p = {one_sided_p(82, 270, 132, 540):.3f})") in page
     assert f"FM at 8000 steps 130/540 (p = {one_sided_p(82, 270, 130, 540):.3f})" in page
+    # the default condition's row (forge_full) is tested against every other row too, the plan alone's included
+    write("benchmark_main_fm8000.json", table("a", 8000, fm=row({"1": (120, 270), "3": (10, 270)}, 8000),
+                                              forge=row({"1": (82, 270)}, 2000),
+                                              forge_full=row({"1": (100, 270)}, 2000)))
+    page = across_budgets_markdown(tmp_path)
+    assert (f"FORGE, System 1 also told x_t and the initial points at 8000 steps, the last checkpoints, 100/270, "
+            f"against each other row") in page
+    assert f"FORGE at 8000 steps 82/270 (p = {one_sided_p(100, 270, 82, 270):.3f})" in page
+    full = "FORGE, System 1 also told x_t and the initial points"
+    assert f"{full} at 8000 steps 100/270 (p = {one_sided_p(82, 270, 100, 270):.3f})" in page
     write("benchmark_main_fm8000.json", table("a", 8000, fm=row({"1": (66, 270), "3": (10, 270)}, 8000)))
     assert "60/270 -> 66/270, inside each other's 95 % interval: **flat across budgets**" in across_budgets_markdown(tmp_path)
     write("benchmark_main_fm16000.json", table("a", 16000, fm=row({"1": (70, 270)}, 16000)))
@@ -752,7 +774,7 @@ def test_the_tables_wall_clock_counts_the_time_spent_in_it(tmp_path):
 def test_merged_rows_bring_the_training_records_of_their_own_runs_alone(tmp_path, capsys):
     """A row merged into a table (--methods dp) records its own runs' timings, not every System 2 of the
     --out; a row acting on another System 2 than the table recorded (retrained for Table 3 in a shared
-    --out) keeps the table's record and adds its own under a name that says which rows it serves."""
+    --out) keeps the table's record and adds its own under a name that says which rows it serves, once."""
     from types import SimpleNamespace
 
     from lerobot_policy_forge.benchmark.runner import merge_rows, table_runs
@@ -776,6 +798,12 @@ def test_merged_rows_bring_the_training_records_of_their_own_runs_alone(tmp_path
     assert "is not the run the table recorded" in capsys.readouterr().out
     same = {**full, "training": {"forge_full": {"wall_s": 500.0}, "stage1": {"wall_s": 1500.0}}}
     assert set(merge_rows(old, same, tmp_path)["training"]) == {"stage1", "forge", "fm", "forge_full"}
+    # a later session adds seeds on that same retrained System 2: recorded once, under the first label
+    later = {**full, "budget": {**full["budget"], "seeds": [1001]}, "methods": {"forge_full": {}},
+             "training": {"forge_full_seed1001": {"wall_s": 520.0}, "stage1": {"wall_s": 700.0}}}
+    again = merge_rows(t, later, tmp_path)["training"]
+    assert [k for k in again if k.startswith("stage1")] == ["stage1", "stage1 (for forge_full, seeds 1000)"]
+    assert again["forge_full_seed1001"] == {"wall_s": 520.0}
 
 
 def test_a_p_value_too_small_for_three_decimals_reads_below_a_thousandth():

@@ -79,8 +79,8 @@ all train for the same `--steps` at the same `--batch-size` on the same episodes
 
 | key | what it is |
 |---|---|
-| `forge` | FORGE: System 2 (`--policy.stage=keypoints`, displacement coordinates, history 8) on all 7 tools' action-free keypoints (run `stage1`, `--stage1-steps`), frozen; System 1 on the 4 seen tools conditioned on System 2's plan X^_{t+1:t+8} (one Euler step from fresh noise at every visit, perturbed 1-5 px with p = 0.5), the policy's default condition |
-| `forge_full` | the same System 2, System 1 also told the current keypoints x_t (the plan then enters as its motion from x_t: Eq. 5's X_{t:t+H}) and the initial hitting and target points that the baselines are told (`--policy.condition_current_keypoints=true --policy.condition_initial_points=true`) |
+| `forge` | FORGE: System 2 (`--policy.stage=keypoints`, displacement coordinates, history 8) on all 7 tools' action-free keypoints (run `stage1`, `--stage1-steps`), frozen; System 1 on the 4 seen tools conditioned on System 2's plan X^_{t+1:t+8} (one Euler step from fresh noise at every visit, perturbed 1-5 px with p = 0.5) alone (`--policy.condition_current_keypoints=false --policy.condition_initial_points=false`: the policy's default until 2026-12-24, and the row H1 and H3 are judged on) |
+| `forge_full` | the same System 2, System 1 also told the current keypoints x_t (the plan then enters as its motion from x_t: Eq. 5's X_{t:t+H}) and the initial hitting and target points that the baselines are told (`--policy.condition_current_keypoints=true --policy.condition_initial_points=true`): the policy's default since 2026-12-24, chosen on Table 1's 8000-step rows (docs/policy.md, "System 1's default condition") |
 | `fm` | `--policy.variant=fm`: System 1's network end to end, conditioned on the initial hitting and target points |
 | `dp` | LeRobot's own `diffusion`, CPU-sized: no history, ResNet18 from scratch with group norm, U-Net (128, 256, 512), horizon 16 / 8 actions, DDIM 10 steps, the initial points normalised MIN_MAX as the state (an `ENV` entry: LeRobot's diffusion has none and would feed raw pixels; the `cpu` entry of `DP_FLAGS` in `lerobot_policy_forge/benchmark/spec.py`) |
 | `atm` | ATM-style (`--policy.variant=atm`): a track predictor (run `stage1_atm`) trained on the same action-free data to predict the future tracks of the 5 tool points only, from the image and those points; System 1 conditioned on the predicted tracks and the initial hitting and target points |
@@ -563,7 +563,9 @@ def across_budgets_markdown(results_dir: Path) -> str:
             else:
                 verdict = "still rising with the budget" if moves[-1] == "rose" else "fell with the budget"
             lines.append(f"- **{LABELS.get(m, m)}**, last checkpoints, budget to budget: {'; '.join(said)}: **{verdict}**.")
-        for f_steps, fe in sorted(ms.get("forge", {}).items()):
+        # FORGE's two conditions: the plan alone (`forge`) and the policy's default since 2026-12-24 (`forge_full`)
+        leads = [(lead, s, e) for lead in ("forge", "forge_full") for s, e in sorted(ms.get(lead, {}).items())]
+        for lead, f_steps, fe in leads:
             fr = fe["row"]
             refs = ([("the checkpoints chosen on the training tools", fr["chosen"])] if "chosen" in fr else []) \
                 + [("the last checkpoints", fr)]
@@ -571,7 +573,7 @@ def across_budgets_markdown(results_dir: Path) -> str:
                 k, n = ref["overall"]["successes"], ref["overall"]["n"]
                 against = []
                 for m, by in ms.items():
-                    if m == "forge":
+                    if m == lead:
                         continue
                     for steps, e in sorted(by.items()):
                         vs = [("", e["row"]["overall"])] + ([("chosen ", e["row"]["chosen"]["overall"])]
@@ -580,9 +582,9 @@ def across_budgets_markdown(results_dir: Path) -> str:
                             f"{w}{o['successes']}/{o['n']} ({p_clause(one_sided_p(k, n, o['successes'], o['n']))})"
                             for w, o in vs))
                 if against:
-                    lines.append(f"- FORGE at {f_steps} steps, {which}, {k}/{n}, against each other row at its last "
-                                 "checkpoints and at its chosen ones (one-sided two-proportion z-test that FORGE is "
-                                 f"higher, all of each row's seeds): {'; '.join(against)}.")
+                    lines.append(f"- {LABELS.get(lead, lead)} at {f_steps} steps, {which}, {k}/{n}, against each other "
+                                 "row at its last checkpoints and at its chosen ones (one-sided two-proportion z-test "
+                                 f"that it is higher, all of each row's seeds): {'; '.join(against)}.")
         parts.append("\n".join(lines) + "\n")
     return "\n".join(parts)
 
@@ -728,9 +730,10 @@ def write_report(results_dir: Path, docs: Path, figure: Path) -> None:
             parts.append(f"Rows not run yet: {', '.join(LABELS.get(m, m) for m in t['missing'])}.\n")
         parts += hypotheses_markdown(t)
         if name == "main" and "full_condition" in t["hypotheses"]:
-            parts.append("- The `forge` row's condition (the plan alone) became the policy's default on these same "
-                         "rollouts, chosen over `forge_full` (docs/policy.md): a comparison of that row with another "
-                         "is optimistic until it is rerun with other training and evaluation seeds.")
+            parts.append("- System 1's default condition was chosen between the `forge` and `forge_full` rows on "
+                         "Table 1's rollouts (the plan alone at 4000 steps, the fuller condition at 8000; "
+                         "docs/policy.md): a comparison of the chosen row with another is optimistic until it is rerun "
+                         "with other training and evaluation seeds.")
         if t["hypotheses"]:
             parts.append("")
         curved = {m: r["curve"] for m, r in t["methods"].items() if len(r.get("curve", {}).get("points", [])) > 1}

@@ -223,6 +223,8 @@ def merge_rows(old: dict, new: dict, out: Path) -> dict:
     training, shared = dict(old.get("training", {})), {d for r in all_runs.values() for d in r.needs}
     for r, s in new["training"].items():
         if r in shared and r in training and training[r] != s:
+            if s in training.values():  # recorded already, under the label of the rows that first read it
+                continue
             users = [k for k in new["methods"] if k in all_methods and r in all_runs[all_methods[k].run].needs]
             label = f"{r} (for {', '.join(users)}, seeds {', '.join(map(str, nb.get('seeds', [])))})"
             print(f"note: this --out's {r} is not the run the table recorded; the table keeps that one's timings and "

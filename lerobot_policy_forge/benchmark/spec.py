@@ -62,7 +62,8 @@ DP_FLAGS = {
 
 
 # System 1's keypoint condition, spelled out so that a change of the policy's defaults never changes a
-# benchmark run: the plan X^_{t+1:t+H} alone (forge's default), or [x_t, plan] and the initial points
+# benchmark run: the plan X^_{t+1:t+H} alone (the default before 2026-12-24), or [x_t, plan] and the
+# initial points (the default since)
 PLAN_ONLY = ["--policy.condition_current_keypoints=false", "--policy.condition_initial_points=false"]
 FULL_CONDITION = ["--policy.condition_current_keypoints=true", "--policy.condition_initial_points=true"]
 
@@ -151,8 +152,8 @@ def runs(out: Path, preset: str, keypoint_history: str = "absolute", keypoint_sh
                                                        f"--policy.affordance_dir={out / 'affordance'}"]),
         # FM's inputs (the initial points) and x_t, plus the oracle trajectory
         "fm_keypoints": Run("fm_keypoints", "seen", [*s2, "--policy.variant=gt_keypoints", *FULL_CONDITION]),
-        "forge_1to6": Run("forge_1to6", "hammer", [*s2, *plans, stage1("stage1")], ["stage1"]),
-        "forge_6to1": Run("forge_6to1", "all_but_book", [*s2, *plans, stage1("stage1")], ["stage1"]),
+        "forge_1to6": Run("forge_1to6", "hammer", [*s2, *plans, stage1("stage1"), *PLAN_ONLY], ["stage1"]),
+        "forge_6to1": Run("forge_6to1", "all_but_book", [*s2, *plans, stage1("stage1"), *PLAN_ONLY], ["stage1"]),
     }
 
 
