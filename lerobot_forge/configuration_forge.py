@@ -64,12 +64,14 @@ class ForgeConfig(PreTrainedConfig):
     keypoint_shift_augment: int = 0
     # System 1's keypoint condition starts at the current step, [x_t, X^_{t+1:t+H}] (Eq. 5's X_{t:t+H}),
     # instead of the plan X^_{t+1:t+H} alone (variants forge, atm, gt_keypoints); with displacement
-    # coordinates the plan enters as its motion from x_t, (X^ - x_t) / keypoint_motion_scale. Off by
-    # default, with condition_initial_points: the plan alone scored higher on unseen tools (docs/policy.md)
-    condition_current_keypoints: bool = False
+    # coordinates the plan enters as its motion from x_t, (X^ - x_t) / keypoint_motion_scale. On by
+    # default, with condition_initial_points: at 8000 steps, three training seeds on one System 2, this
+    # condition beat the plan alone on unseen tools (docs/policy.md, "System 1's default condition");
+    # false for both is the plan alone (the benchmark's `forge` row, the default before 2026-12-24)
+    condition_current_keypoints: bool = True
     # forge and gt_keypoints: System 1 is also told the initial hitting and target points
     # (observation.environment_state), as every baseline is (Sec. 4.1); atm always is
-    condition_initial_points: bool = False
+    condition_initial_points: bool = True
     # what a checkpoint's config.json was written by: 2 added keypoint_coords and condition_initial_points;
     # a config.json without it (version 1) is read with the old defaults (absolute, plan only, no initial points)
     config_version: int = CONFIG_VERSION

@@ -67,6 +67,11 @@ def upgrade_legacy_config(config: ForgeConfig, raw: dict) -> None:
         config.keypoint_history = "absolute"
     if "keypoint_inference_steps" not in raw:  # saved before System 2 had its own step count: it used System 1's
         config.keypoint_inference_steps = None
+    # saved before System 1's condition was a choice: the plan alone (today's default is the fuller condition)
+    if "condition_current_keypoints" not in raw:
+        config.condition_current_keypoints = False
+    if "condition_initial_points" not in raw:
+        config.condition_initial_points = False
     if "config_version" in raw:
         return
     for name, value in LEGACY_V1.items():

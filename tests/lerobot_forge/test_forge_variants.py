@@ -40,11 +40,12 @@ def test_atm_tracks_only_the_tool_points(tmp_path):
                     output_features=outputs, **TINY).validate_features()
 
 
-def test_system1_on_the_plan_alone_by_default_or_also_told_x_t_and_the_initial_points(tmp_path):
-    """With condition_current_keypoints and condition_initial_points System 1 is conditioned on [x_t, plan] and
-    the initial hitting and target points: moving x_t or the initial points changes the actions; by default
-    (the plan alone, what scored higher in the benchmark) neither does, and the plan does."""
-    gt = make("actions", variant="gt_keypoints", condition_current_keypoints=True, condition_initial_points=True)
+def test_system1_is_told_x_t_and_the_initial_points_by_default_or_acts_on_the_plan_alone(tmp_path):
+    """By default (condition_current_keypoints and condition_initial_points, what scored higher in the benchmark
+    at 8000 steps) System 1 is conditioned on [x_t, plan] and the initial hitting and target points: moving x_t
+    or the initial points changes the actions; with both false (the plan alone) neither does, and the plan does."""
+    gt = make("actions", variant="gt_keypoints")
+    assert gt.config.condition_current_keypoints and gt.config.condition_initial_points
     torch.nn.init.normal_(gt.action_flow.velocity.out[1].weight, std=0.1)
     data = batch()
     gt(data)
@@ -58,8 +59,7 @@ def test_system1_on_the_plan_alone_by_default_or_also_told_x_t_and_the_initial_p
     told = dict(obs, **{"observation.environment_state": obs["observation.environment_state"] + 10.0})
     assert not torch.equal(chunk(gt, obs), chunk(gt, moved))
     assert not torch.equal(chunk(gt, obs), chunk(gt, told))
-    plain = make("actions", variant="gt_keypoints")
-    assert not plain.config.condition_current_keypoints and not plain.config.condition_initial_points
+    plain = make("actions", variant="gt_keypoints", condition_current_keypoints=False, condition_initial_points=False)
     torch.nn.init.normal_(plain.action_flow.velocity.out[1].weight, std=0.1)
     a = chunk(plain, obs)
     assert torch.equal(a, chunk(plain, moved)) and torch.equal(a, chunk(plain, told))

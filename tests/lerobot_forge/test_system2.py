@@ -285,6 +285,26 @@ def test_a_checkpoint_saved_before_the_relative_history_reads_absolute_points():
     assert not torch.allclose(policy.predict_keypoints(expected["obs"]), expected["plan_seed7"])
 
 
+def test_a_checkpoint_saved_without_system1s_condition_flags_acts_on_the_plan_alone(tmp_path):
+    """New runs tell System 1 x_t and the initial points (the defaults since 2026-12-24, docs/policy.md); a
+    config.json without those keys was saved by code that had only the plan alone, and loads so."""
+    import shutil
+
+    assert ForgeConfig().condition_current_keypoints and ForgeConfig().condition_initial_points
+    folder = tmp_path / "old"
+    shutil.copytree(Path(__file__).parent / "fixtures" / "forge_v2_stage1", folder)
+    raw = json.loads((folder / "config.json").read_text())
+    for key in ("condition_current_keypoints", "condition_initial_points"):
+        raw.pop(key)
+    (folder / "config.json").write_text(json.dumps(raw))
+    c = ForgePolicy.from_pretrained(folder).config
+    assert (c.condition_current_keypoints, c.condition_initial_points) == (False, False)
+    raw.update(condition_current_keypoints=True, condition_initial_points=False)  # a key saved is kept as saved
+    (folder / "config.json").write_text(json.dumps(raw))
+    c = ForgePolicy.from_pretrained(folder).config
+    assert (c.condition_current_keypoints, c.condition_initial_points) == (True, False)
+
+
 def test_system2_integrates_its_own_step_count_and_one_step_is_x0_plus_the_velocity(tmp_path):
     """--policy.keypoint_inference_steps sets System 2's ODE steps alone (System 1 keeps num_inference_steps);
     one Euler step is x_0 + v(x_0, 0 | condition), the network's estimate of the conditional mean plan."""
