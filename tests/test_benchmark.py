@@ -325,6 +325,25 @@ def test_loss_curves_count_steps_past_lerobots_rounding_and_resumes(tmp_path):
     assert loss.tolist() == [0.5, 1.0, 1.5, 2.0, 2.5, 3.0]
 
 
+def test_the_learning_curve_figure_draws_each_loss_in_its_methods_colour(tmp_path):
+    """curves_TABLE.png: a method's loss line has the colour of its success line, also when a method before it
+    has no log (DP's and ATM-style's runs whose logs stayed on another machine)."""
+    import cv2
+
+    from lerobot_policy_forge.benchmark.curves import curve_plot
+    from lerobot_policy_forge.benchmark.plots import LINE_COLOURS
+
+    point = lambda step, k: {"step": step, "successes": k, "n": 90, "rate": k / 90, "ci95": [k / 100, k / 80]}  # noqa: E731
+    methods = {n: {"curve": {"points": [point(500, 20), point(1000, 30)], "verdict": "still rising"}}
+               for n in ("dp", "fm")}
+    log = tmp_path / "fm.log"
+    log.write_text("\n".join(f"step:{s} smpl:0 loss:{2.0 - 0.0015 * s:.3f} grdn:1" for s in range(0, 1000, 20)))
+    out = curve_plot(methods, {}, {"dp": tmp_path / "absent.log", "fm": log}, tmp_path / "curves.png")
+    loss_panel = cv2.imread(str(out))[:, 1100 * 6 // 11:]
+    count = lambda c: int(np.all(loss_panel == np.array(c, np.uint8), axis=-1).sum())  # noqa: E731
+    assert count(LINE_COLOURS[1]) > 50 and count(LINE_COLOURS[0]) == 0
+
+
 def test_the_page_pools_each_tool_and_setting_over_the_seeds():
     """Two seeds' cells of the same tool x setting (3/10 and 7/10) read 0.50 on the page, not the last seed's."""
     from lerobot_policy_forge.benchmark.report import table_markdown
@@ -706,6 +725,12 @@ def test_h1_across_builds_pools_every_build_and_counts_the_training_runs(tmp_pat
     assert "| +27, +10, +5 | 304/810 = 0.38" in rows[1]
     assert "FORGE 525/1620" in page and "FM 485/1620" in page
     assert "ahead in 5 of the 6 training runs (build x seed), behind in 1 (sign test p = 0.109)" in page
+    assert "### H1 across builds: FORGE against FM, 4000 steps\n" in page and "FM, 8000 steps" not in page
+    # a main table at another budget, of one build there: the budget two builds reached still reads across them
+    eight = table("c", 8000, forge=row(9, 9), fm=row(1, 1))
+    later = across_builds_markdown(tmp_path, eight)
+    assert later.startswith("### H1 across builds: FORGE against FM, 4000 steps (not this table's budget, 8000)")
+    assert "ahead in 5 of the 6 training runs" in later
     (tmp_path / "benchmark_main_build_bbbbbbbb.json").unlink()
     (tmp_path / "benchmark_main_again_build_bbbbbbbb.json").unlink()
     assert across_builds_markdown(tmp_path, main) == ""  # one build: nothing across builds to say
@@ -1000,6 +1025,29 @@ def test_the_one_session_paragraph_says_whether_the_timed_run_chose_checkpoints(
     assert f"`bash benchmarks/one_session.sh LOG {opts}`" in other
     assert other.rstrip().endswith("writes `benchmarks/results/one_session_steps8000.json`.")
     assert one_session_markdown(timed).startswith("**One session.** The two commands at the top of this page, run")
+    assert one_session_markdown(timed, timed["budget"]["steps"]).startswith("**One session.** The two commands at")
+    # a run of the page's commands as they read before the page's budget moved says which budget it ran
+    moved = one_session_markdown(timed, timed["budget"]["steps"] * 2)
+    steps = timed["budget"]["steps"]
+    assert moved.startswith(f"**One session at {steps} steps.** The two commands at the top of this page as they "
+                            f"read when it ran (`--steps {steps}`), run from a fresh checkout")
+
+
+def test_the_one_session_script_runs_the_pages_two_commands_verbatim():
+    """benchmarks/one_session.sh times the commands at the top of docs/benchmark.md: the same two commands, with
+    only the options given after LOG appended."""
+    import re
+
+    from lerobot_policy_forge.benchmark.report import INTRO
+
+    def joined(text: str) -> list[str]:
+        return [" ".join(c.split()) for c in text.replace("\\\n", " ").splitlines() if c.strip()]
+
+    page = joined(re.search(r"```bash\n(.*?)```", INTRO, re.S).group(1))
+    script = (Path(__file__).parents[1] / "benchmarks/one_session.sh").read_text()
+    timed = [c.replace(' "$@"', "") for c in joined(script) if c.startswith(("forge-build-sim", "forge-benchmark"))]
+    assert len(page) == 2 and timed == page
+    assert '--figure docs/figures/benchmark.png "$@"' in " ".join(script.replace("\\\n", " ").split())
 
 
 def test_the_one_session_log_gives_each_part_its_wall_clock_and_the_options_passed_on(tmp_path):

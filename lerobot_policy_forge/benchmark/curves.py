@@ -98,7 +98,9 @@ def curve_plot(methods: dict[str, dict], labels: dict[str, str], logs: dict[str,
     panels = [img]
     if have:
         try:
-            loss_plot(list(have.values()), [labels.get(n, n) for n in have], loss_file, w=w - half, h=h)
+            colour = {n: LINE_COLOURS[i % len(LINE_COLOURS)] for i, n in enumerate(methods)}  # as the success panel's
+            loss_plot(list(have.values()), [labels.get(n, n) for n in have], loss_file, w=w - half, h=h,
+                      colours=[colour[n] for n in have])
             panels.append(cv2.imread(str(loss_file)))
         except ValueError:
             pass

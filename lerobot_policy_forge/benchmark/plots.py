@@ -43,7 +43,8 @@ def read_loss(log: Path) -> tuple[np.ndarray, np.ndarray]:
     return steps, np.array([pairs[s] for s in steps])
 
 
-def loss_plot(logs: list[Path], labels: list[str], out: Path, w: int = 720, h: int = 360) -> Path:
+def loss_plot(logs: list[Path], labels: list[str], out: Path, w: int = 720, h: int = 360,
+              colours: list[tuple] | None = None) -> Path:
     curves = [read_loss(p) for p in logs]
     img = np.full((h, w, 3), 255, np.uint8)
     left, right, top, bottom = 60, 20, 30, 40
@@ -60,7 +61,7 @@ def loss_plot(logs: list[Path], labels: list[str], out: Path, w: int = 720, h: i
     cv2.putText(img, "training step", (w // 2 - 50, h - 6), FONT, 0.45, (0, 0, 0), 1, cv2.LINE_AA)
     cv2.putText(img, "flow-matching loss (lerobot-train log)", (left, 20), FONT, 0.5, (0, 0, 0), 1, cv2.LINE_AA)
     for i, ((steps, loss), label) in enumerate(zip(curves, labels, strict=True)):
-        c = LINE_COLOURS[i % len(LINE_COLOURS)]
+        c = colours[i] if colours else LINE_COLOURS[i % len(LINE_COLOURS)]  # a caller's: its own panel's
         pts = np.stack([[x_of(s) for s in steps], [y_of(v) for v in loss]], axis=1).astype(np.int32)
         cv2.polylines(img, [pts.reshape(-1, 1, 2)], False, c, 2, cv2.LINE_AA)
         cv2.putText(img, label, (w - right - 260, top + 20 + 18 * i), FONT, 0.45, c, 1, cv2.LINE_AA)

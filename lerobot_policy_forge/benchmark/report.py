@@ -414,11 +414,10 @@ def other_builds_markdown(main: dict, results_dir: Path) -> str:
     return "\n".join(parts)
 
 
-def across_builds(results_dir: Path, main: dict) -> list[dict]:
-    """Every build of Table 1 in RESULTS_DIR with FORGE and FM trained on two or more common seeds at the main
-    table's budget, one entry per build (its first file of `benchmark_main.json`, the tables kept as
-    `benchmark_main_build_HASH.json`, then the other `benchmark_main_*.json`): the file, the table and those seeds."""
-    steps = main["budget"]["steps"]
+def across_builds(results_dir: Path, steps: int) -> list[dict]:
+    """Every build of Table 1 in RESULTS_DIR with FORGE and FM trained on two or more common seeds at STEPS, one
+    entry per build (its first file of `benchmark_main.json`, the tables kept as `benchmark_main_build_HASH.json`,
+    then the other `benchmark_main_*.json`): the file, the table and those seeds."""
     found, seen = [], set()
     for f, t in main_tables(results_dir):
         m, h = t.get("methods", {}), build_hash(t)
@@ -434,11 +433,19 @@ def across_builds(results_dir: Path, main: dict) -> list[dict]:
 def across_builds_markdown(results_dir: Path, main: dict) -> str:
     """H1's FM half build by build, and over all builds: pooled rollouts, and a sign test on the training
     runs (one FORGE-minus-FM difference per build and seed), which counts the spread between runs and
-    builds that the rollout-level z-test leaves out."""
-    found = across_builds(results_dir, main)
+    builds that the rollout-level z-test leaves out; at every budget two builds or more reached, the main
+    table's first."""
+    page = main["budget"]["steps"]
+    budgets = sorted({t["budget"]["steps"] for _, t in main_tables(results_dir)} | {page}, key=lambda b: (b != page, b))
+    return "\n".join(x for x in (across_builds_budget_markdown(results_dir, main, b, page) for b in budgets) if x)
+
+
+def across_builds_budget_markdown(results_dir: Path, main: dict, steps: int, page: int) -> str:
+    found = across_builds(results_dir, steps)
     if len(found) < 2:
         return ""
-    lines = [f"### H1 across builds: FORGE against FM, {main['budget']['steps']} steps\n",
+    lines = [f"### H1 across builds: FORGE against FM, {steps} steps"
+             + ("" if steps == page else f" (not this table's budget, {page})") + "\n",
              "The same command builds other demonstrations on another CPU (docs/dataset.md), so each build is "
              "another draw of the training data; every build here with FORGE and FM trained on the same seeds at "
              f"this budget, {main.get('episodes_per_setting', 30)} rollouts per unseen tool x setting per seed, at the "
@@ -635,8 +642,9 @@ def floor_markdown(f: dict) -> str:
     return "\n".join(lines)
 
 
-def one_session_markdown(o: dict) -> str:
-    """benchmarks/one_session.py's JSON: did the page's two commands fit one session?"""
+def one_session_markdown(o: dict, page_steps: int | None = None) -> str:
+    """benchmarks/one_session.py's JSON: did the page's two commands fit one session? PAGE_STEPS, the budget the
+    page's commands give now: a run without options at another budget ran them as they read then."""
     h = lambda sec: f"{sec / 3600:.2f} h"  # noqa: E731
     train = ", ".join(f"{k} {v / 60:.0f}" for k, v in o["training_wall_s"].items())
     same = all(o["rates_same_as_reference"].values())
@@ -656,11 +664,13 @@ def one_session_markdown(o: dict) -> str:
     where = f" (`{o['reference_file']}`)" if o.get("reference_file") else ""
     choice = (f"with checkpoint choice (`--validate-episodes {b['validate_episodes']}`)" if b.get("validate_episodes")
               else "without checkpoint choice (no `--validate-episodes`, the page's command when it ran)")
-    options = f" with `{o['options']}` after them" if o.get("options") else ""
+    then = not o.get("options") and page_steps is not None and b.get("steps") != page_steps
+    options = (f" with `{o['options']}` after them" if o.get("options") else
+               f" as they read when it ran (`--steps {b.get('steps')}`)" if then else "")
     script = o.get("command", "").split(" && ")[0] or "bash benchmarks/one_session.sh LOG"
     summary = o.get("command", "").split(" && ")[-1] if o.get("options") else "python benchmarks/one_session.py --log LOG"
-    return (f"**One session{f' at {b['steps']} steps' if o.get('options') else ''}.** The two commands at the top "
-            f"of this page{options}, run from a fresh checkout by "
+    return (f"**One session{f' at {b['steps']} steps' if o.get('options') or then else ''}.** The two commands at "
+            f"the top of this page{options}, run from a fresh checkout by "
             f"`{script}` ({o['machine']}; {o['started']} to {o['finished']}{note}), "
             f"{b.get('steps', '?')} steps, seeds {', '.join(map(str, b.get('seeds', [])))}, {choice}: "
             f"the build {h(o['build_s'])}, the benchmark {h(o['benchmark_s'])} (training runs, min: {train}; "
@@ -759,9 +769,10 @@ def write_report(results_dir: Path, docs: Path, figure: Path) -> None:
         if name == "main":
             parts.append(across_builds_markdown(results_dir, t))
             parts.append(other_builds_markdown(t, results_dir))
-        if name == "main":  # one_session.json: the page's commands; one_session_*.json: them at other budgets
-            for session in sorted(Path(results_dir).glob("one_session*.json")):
-                parts.append(one_session_markdown(json.loads(session.read_text())))
+        if name == "main":  # one_session*.json: timed runs of the page's commands, the one at its budget first
+            timed = [json.loads(f.read_text()) for f in sorted(Path(results_dir).glob("one_session*.json"))]
+            for session in sorted(timed, key=lambda o: o.get("budget", {}).get("steps") != t["budget"]["steps"]):
+                parts.append(one_session_markdown(session, t["budget"]["steps"]))
         if name == "main":
             parts.append(across_budgets_markdown(results_dir))
     speed = Path(results_dir) / "training_speed.json"
