@@ -4,13 +4,12 @@
     python benchmarks/one_session.py --log outputs/one_session.log [--results benchmarks/results/benchmark_main.json]
                                      [--reference FILE] [--json benchmarks/results/one_session.json]
 
-The table at another budget, into its own files (one_session.sh passes the options after LOG on):
-    bash benchmarks/one_session.sh outputs/one_session_8000.log --steps 8000 --save-freq 2000 \
-        --results-dir outputs/one_session_8000 --docs outputs/one_session_8000/benchmark.md \
-        --figure outputs/one_session_8000/benchmark.png
+The table into its own files, leaving the committed ones as they are (one_session.sh passes the options after
+LOG on; add --steps 4000 --save-freq 1000 for the page's budget until 2026-12-24):
+    bash benchmarks/one_session.sh outputs/one_session_8000.log --results-dir outputs/one_session_8000 \
+        --docs outputs/one_session_8000/benchmark.md --figure outputs/one_session_8000/benchmark.png
     python benchmarks/one_session.py --log outputs/one_session_8000.log \
-        --results outputs/one_session_8000/benchmark_main.json \
-        --reference benchmarks/results/benchmark_main_steps8000_build_8a27d4ff.json \
+        --results outputs/one_session_8000/benchmark_main.json --reference benchmarks/results/benchmark_main.json \
         --json benchmarks/results/one_session_steps8000.json
 
 From LOG's stamps (`START build`, `END build`, `END benchmark`, each with the epoch second): the wall

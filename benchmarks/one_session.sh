@@ -4,11 +4,11 @@
 #     bash benchmarks/one_session.sh [LOG [FORGE-BENCHMARK OPTIONS...]]   (default outputs/one_session.log), then
 #     python benchmarks/one_session.py --log LOG
 #
-# Options after LOG are appended to the benchmark command (argparse: the last one given wins), e.g. the table at
-# 8000 steps into its own files, so that the page's 4000-step table is left as it is:
-#     bash benchmarks/one_session.sh outputs/one_session_8000.log --steps 8000 --save-freq 2000 \
-#         --results-dir outputs/one_session_8000 --docs outputs/one_session_8000/benchmark.md \
-#         --figure outputs/one_session_8000/benchmark.png
+# Options after LOG are appended to the benchmark command (argparse: the last one given wins), e.g. the page's
+# table timed into its own files, so that the committed table, page and figure are left as they are:
+#     bash benchmarks/one_session.sh outputs/one_session_8000.log --results-dir outputs/one_session_8000 \
+#         --docs outputs/one_session_8000/benchmark.md --figure outputs/one_session_8000/benchmark.png
+# or at another budget (4000 steps, the page's until 2026-12-24: --steps 4000 --save-freq 1000 and the same three).
 #
 # Runs the two commands at the top of docs/benchmark.md, verbatim, from the repository root (a fresh
 # clone: no dataset, no runs under outputs/benchmark), stamping the wall clock before and after each into
@@ -28,6 +28,6 @@ stamp "START build"
 forge-build-sim --tools all --settings 1,2,3 --episodes 10 --image-size 64 --root data/toolhit64 --repo-id local/toolhit64
 stamp "END build rc=$?"
 forge-benchmark --dataset data/toolhit64 --out outputs/benchmark --table main --methods forge,fm \
-    --steps 4000 --seeds 1000,1001,1002 --episodes-per-setting 30 --save-freq 1000 \
+    --steps 8000 --seeds 1000,1001,1002 --episodes-per-setting 30 --save-freq 2000 \
     --validate-episodes 10 --results-dir benchmarks/results --docs docs/benchmark.md --figure docs/figures/benchmark.png "$@"
 stamp "END benchmark rc=$?"

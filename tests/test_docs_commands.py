@@ -104,6 +104,8 @@ def tiny(cmd: str, sandbox: Path) -> list[str]:
                             ("--seeds", "1000"), ("--curve", ""),
                             ("--results-dir", "bench_results"), ("--docs", "bench.md"), ("--figure", "bench.png")]:
             args = set_flag(args, flag, value)
+        if "--validate-episodes" in args:  # no curve checkpoints to choose among at this size (tests/test_benchmark.py
+            args = set_flag(args, "--validate-episodes", "0")  # runs checkpoint choice on its own)
     elif args[:3] == [sys.executable, "-m", "forge_datasets.export_sim"]:
         args = set_flag(args, "--image-size", "32")
     return args

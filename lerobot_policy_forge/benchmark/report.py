@@ -40,7 +40,7 @@ INTRO = """# Benchmark: the paper's three tables on ToolHit
 ```bash
 forge-build-sim --tools all --settings 1,2,3 --episodes 10 --image-size 64 --root data/toolhit64 --repo-id local/toolhit64
 forge-benchmark --dataset data/toolhit64 --out outputs/benchmark --table main --methods forge,fm \\
-    --steps 4000 --seeds 1000,1001,1002 --episodes-per-setting 30 --save-freq 1000 \\
+    --steps 8000 --seeds 1000,1001,1002 --episodes-per-setting 30 --save-freq 2000 \\
     --validate-episodes 10 --results-dir benchmarks/results --docs docs/benchmark.md --figure docs/figures/benchmark.png
 ```
 
