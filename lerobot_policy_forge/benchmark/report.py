@@ -414,12 +414,11 @@ def other_builds_markdown(main: dict, results_dir: Path) -> str:
     return "\n".join(parts)
 
 
-def across_builds(results_dir: Path, steps: int) -> list[dict]:
-    """Every build of Table 1 in RESULTS_DIR with FORGE and FM trained on two or more common seeds at STEPS, one
-    entry per build (its first file of `benchmark_main.json`, the tables kept as `benchmark_main_build_HASH.json`,
-    then the other `benchmark_main_*.json`): the file, the table and those seeds."""
+def across_builds(tables: list[tuple[Path, dict]], steps: int) -> list[dict]:
+    """Every build of Table 1 among TABLES (`main_tables`' files) with FORGE and FM trained on two or more common
+    seeds at STEPS, one entry per build (its first file in that order): the file, the table and those seeds."""
     found, seen = [], set()
-    for f, t in main_tables(results_dir):
+    for f, t in tables:
         m, h = t.get("methods", {}), build_hash(t)
         if not {"forge", "fm"} <= set(m) or t["budget"]["steps"] != steps or h is None or h in seen:
             continue
@@ -435,13 +434,13 @@ def across_builds_markdown(results_dir: Path, main: dict) -> str:
     runs (one FORGE-minus-FM difference per build and seed), which counts the spread between runs and
     builds that the rollout-level z-test leaves out; at every budget two builds or more reached, the main
     table's first."""
-    page = main["budget"]["steps"]
-    budgets = sorted({t["budget"]["steps"] for _, t in main_tables(results_dir)} | {page}, key=lambda b: (b != page, b))
-    return "\n".join(x for x in (across_builds_budget_markdown(results_dir, main, b, page) for b in budgets) if x)
+    page, tables = main["budget"]["steps"], main_tables(results_dir)  # the files read once for every budget
+    budgets = sorted({t["budget"]["steps"] for _, t in tables} | {page}, key=lambda b: (b != page, b))
+    return "\n".join(x for x in (across_builds_budget_markdown(tables, main, b, page) for b in budgets) if x)
 
 
-def across_builds_budget_markdown(results_dir: Path, main: dict, steps: int, page: int) -> str:
-    found = across_builds(results_dir, steps)
+def across_builds_budget_markdown(tables: list[tuple[Path, dict]], main: dict, steps: int, page: int) -> str:
+    found = across_builds(tables, steps)
     if len(found) < 2:
         return ""
     lines = [f"### H1 across builds: FORGE against FM, {steps} steps"
