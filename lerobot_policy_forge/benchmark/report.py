@@ -82,6 +82,7 @@ all train for the same `--steps` at the same `--batch-size` on the same episodes
 | `forge` | FORGE: System 2 (`--policy.stage=keypoints`, displacement coordinates, history 8) on all 7 tools' action-free keypoints (run `stage1`, `--stage1-steps`), frozen; System 1 on the 4 seen tools conditioned on System 2's plan X^_{t+1:t+8} (one Euler step from fresh noise at every visit, perturbed 1-5 px with p = 0.5) alone (`--policy.condition_current_keypoints=false --policy.condition_initial_points=false`: the policy's default until 2026-12-24, and the row H1 and H3 are judged on) |
 | `forge_full` | the same System 2, System 1 also told the current keypoints x_t (the plan then enters as its motion from x_t: Eq. 5's X_{t:t+H}) and the initial hitting and target points that the baselines are told (`--policy.condition_current_keypoints=true --policy.condition_initial_points=true`): the policy's default since 2026-12-24, chosen on Table 1's 8000-step rows (docs/policy.md, "System 1's default condition") |
 | `fm` | `--policy.variant=fm`: System 1's network end to end, conditioned on the initial hitting and target points |
+| `fm_xt` | `fm` also told the current keypoints x_t (`--policy.fm_current_keypoints=true`), as `forge_full`'s System 1 is: the control that separates the plan from x_t |
 | `dp` | LeRobot's own `diffusion`, CPU-sized: no history, ResNet18 from scratch with group norm, U-Net (128, 256, 512), horizon 16 / 8 actions, DDIM 10 steps, the initial points normalised MIN_MAX as the state (an `ENV` entry: LeRobot's diffusion has none and would feed raw pixels; the `cpu` entry of `DP_FLAGS` in `lerobot_policy_forge/benchmark/spec.py`) |
 | `atm` | ATM-style (`--policy.variant=atm`): a track predictor (run `stage1_atm`) trained on the same action-free data to predict the future tracks of the 5 tool points only, from the image and those points; System 1 conditioned on the predicted tracks and the initial hitting and target points |
 | `fm_affordance` | `fm` plus the tool's affordance image (side view, hitting region red, grasp green; `python -m forge_datasets.affordance`) through its own image encoder, a time-invariant condition (Appx. A) |
@@ -331,7 +332,7 @@ def print_table(t: dict) -> None:
           f"{t['episodes_per_setting']} episodes per tool x setting)")
     print(table_markdown(t))
     for h, v in t["hypotheses"].items():
-        print(f"{h}: {v['verdict']} ({'; '.join(f'{k}: {x['a']} vs {x['b']}, {p_clause(x['p_a_gt_b'])}' for k, x in v['tests'].items())})")
+        print(f"{h}: {v['verdict']} ({tests_text(v)})")
     if t["missing"]:
         print(f"not run: {', '.join(t['missing'])}")
 
@@ -354,9 +355,17 @@ def p_clause(p: float) -> str:
     return f"p {text}" if text.startswith("<") else f"p = {text}"
 
 
+def p_pair(x: dict) -> str:
+    """A test's one-sided p: the pooled z-test's, and beside it the seed-aware one the verdict reads."""
+    sa = x.get("seed_aware") or {}
+    if sa.get("p_a_gt_b") is None:
+        return p_clause(x["p_a_gt_b"])
+    return f"pooled {p_clause(x['p_a_gt_b'])}; seed-aware {p_clause(sa['p_a_gt_b'])}"
+
+
 def tests_text(h: dict) -> str:
     """A hypothesis' tests in one line: each comparison's rates and one-sided p."""
-    return "; ".join(f"{k}: {x['a']} vs {x['b']} ({p_clause(x['p_a_gt_b'])})" for k, x in h["tests"].items())
+    return "; ".join(f"{k}: {x['a']} vs {x['b']} ({p_pair(x)})" for k, x in h["tests"].items())
 
 
 def hypotheses_markdown(t: dict) -> list[str]:

@@ -8,6 +8,7 @@ from pathlib import Path
 
 from lerobot_forge.spec import UNSEEN_TOOLS
 
+from .seed_stats import cluster_bootstrap
 from .spec import BenchmarkError
 from .stats import fmt, one_sided_p, rate
 
@@ -17,7 +18,10 @@ def cells(info_file: Path, tool: str) -> list[dict]:
     out = []
     for task in info["per_task"]:
         succ = [bool(x) for x in task["metrics"]["successes"]]
-        out.append({"tool": task["task_group"], "setting": int(task["task_id"]), "n": len(succ), "successes": sum(succ)})
+        # each rollout's outcome in lerobot-eval's order (episode i of a setting is one scene for every
+        # checkpoint and seed evaluated from the same --seed): what the seed-aware test pairs on
+        out.append({"tool": task["task_group"], "setting": int(task["task_id"]), "n": len(succ), "successes": sum(succ),
+                    "episodes": [int(x) for x in succ]})
     if {c["tool"] for c in out} != {tool}:
         raise BenchmarkError(f"{info_file} holds another tool than {tool}; delete {info_file.parent} and rerun")
     return sorted(out, key=lambda c: c["setting"])
@@ -36,14 +40,25 @@ def compare(a: dict, b: dict, tools: list[str] | None = None) -> dict:
     common = tools or [t for t in a["per_tool"] if t in b["per_tool"]]
     ka, na = sum(a["per_tool"][t]["successes"] for t in common), sum(a["per_tool"][t]["n"] for t in common)
     kb, nb = sum(b["per_tool"][t]["successes"] for t in common), sum(b["per_tool"][t]["n"] for t in common)
-    return {"tools": common, "a": fmt(ka, na), "b": fmt(kb, nb), "p_a_gt_b": one_sided_p(ka, na, kb, nb),
-            "p_b_gt_a": one_sided_p(kb, nb, ka, na)}
+    out = {"tools": common, "a": fmt(ka, na), "b": fmt(kb, nb), "p_a_gt_b": one_sided_p(ka, na, kb, nb),
+           "p_b_gt_a": one_sided_p(kb, nb, ka, na)}
+    if "results" in a and "results" in b:  # the test the verdict rests on (seed_stats.py)
+        out["seed_aware"] = cluster_bootstrap(a, b, common)
+    return out
+
+
+def decisive(t: dict, side: str) -> float:
+    """The p a verdict reads: the seed-aware test's where it could be run, else the pooled z-test's."""
+    sa = t.get("seed_aware") or {}
+    return sa[side] if sa.get(side) is not None else t[side]
 
 
 def verdict(tests: list[dict]) -> str:
-    if all(t["p_a_gt_b"] < 0.05 for t in tests):
+    """held: every test's a > b at 0.05, by the seed-aware test where there is one (the pooled z-test
+    alone overstates rollouts of few training seeds on shared scenes); contradicted: some b > a likewise."""
+    if all(decisive(t, "p_a_gt_b") < 0.05 for t in tests):
         return "held"
-    if any(t["p_b_gt_a"] < 0.05 for t in tests):
+    if any(decisive(t, "p_b_gt_a") < 0.05 for t in tests):
         return "contradicted"
     return "not held"
 
@@ -55,6 +70,10 @@ ONE_TEST_CLAIMS = [
     ("main", "full_condition", "forge_full", "forge", "forge_full>forge",
      "System 1 also told x_t and the initial points beats System 1 on the plan alone (not a paper hypothesis: "
      "decides the default)"),
+    ("main", "default_vs_fm", "forge_full", "fm", "forge_full>fm",
+     "the policy's default FORGE beats the end-to-end FM (not a paper hypothesis: the FORGE a user gets)"),
+    ("main", "plan_vs_xt", "forge_full", "fm_xt", "forge_full>fm_xt",
+     "the plan adds to the current keypoints: FORGE's default beats FM told x_t as it is (not a paper hypothesis)"),
     ("tracking", "tracking_cost", "forge", "forge_tracked", "exact>tracked",
      "the simulator's exact keypoints beat the online tracker's (what deployment without the simulator costs; "
      "not a paper hypothesis)"),
