@@ -18,6 +18,7 @@ from .spec import (CONFIG_VERSION, HORIZON, N_KEYPOINTS, OBS_ENV_STATE, OBS_KEYP
                    OBS_KEYPOINTS_VISIBLE, OBS_STATE)
 
 STAGES = ("keypoints", "actions")
+PERTURB_MODES = ("independent", "drift")
 VARIANTS = ("forge", "fm", "gt_keypoints", "atm", "fm_affordance")
 TOOL_POINTS_FIRST = 2  # keypoints[2:] are the tool points (mask + farthest-point sampling); 0, 1 hitting, target
 KEYPOINT_COORDS = ("displacement", "absolute")
@@ -116,6 +117,20 @@ class ForgeConfig(PreTrainedConfig):
     perturb_prob: float = 0.5  # probability that a predicted keypoint is shifted in stage-2 training (Sec. 3.3)
     perturb_min_px: float = 1.0  # shift magnitude range, pixels
     perturb_max_px: float = 5.0
+    # how that shift is laid over the plan's H steps: "independent", a fresh draw for every point and step
+    # (Sec. 3.3 as written); "drift", one draw per point that grows linearly to its full size at step H, as
+    # a planner's error does (System 2's errors are correlated over steps: it extrapolates a wrong motion)
+    perturb_mode: str = "independent"
+    # System 1's training only: its image and every keypoint it is told (x_t, the plan, the initial points)
+    # moved by one random whole-pixel offset in [-N, N], as keypoint_shift_augment does for System 2; the
+    # plan's motion from x_t is unchanged by it. 0: off. Nothing at inference.
+    action_shift_augment: int = 0
+    # System 1 reads the camera image (true) or acts on state and keypoints alone (false: the keypoints carry
+    # the tool's geometry, the image its identity). Keypoint variants only (forge, atm, gt_keypoints).
+    action_use_image: bool = True
+    # variant fm: also tell FM the current keypoints x_t (observation.keypoints), as FORGE's System 1 is
+    # told them: the control that separates the plan from x_t
+    fm_current_keypoints: bool = False
 
     normalization_mapping: dict[str, NormalizationMode] = field(
         default_factory=lambda: {
@@ -174,6 +189,16 @@ class ForgeConfig(PreTrainedConfig):
             raise ValueError(f"policy.integrator={self.integrator!r}: choose 'euler' or 'midpoint'")
         if self.vision_backbone not in ("cnn", "resnet18"):
             raise ValueError(f"policy.vision_backbone={self.vision_backbone!r}: choose 'cnn' or 'resnet18'")
+        if self.perturb_mode not in PERTURB_MODES:
+            raise ValueError(f"policy.perturb_mode={self.perturb_mode!r}: choose one of {PERTURB_MODES}")
+        if self.action_shift_augment < 0:
+            raise ValueError(f"policy.action_shift_augment must be >= 0 pixels (0: off), got {self.action_shift_augment}")
+        if not self.action_use_image and self.variant not in ("forge", "atm", "gt_keypoints"):
+            raise ValueError(f"policy.action_use_image=false leaves --policy.variant={self.variant} no view of the tool: "
+                             "use it with variant forge, atm or gt_keypoints")
+        if self.fm_current_keypoints and self.variant not in ("fm", "fm_affordance"):
+            raise ValueError(f"policy.fm_current_keypoints is FM's x_t input; --policy.variant={self.variant} has "
+                             "policy.condition_current_keypoints instead")
         if not 0.0 <= self.perturb_prob <= 1.0 or not 0.0 <= self.perturb_min_px <= self.perturb_max_px:
             raise ValueError("policy.perturb_prob must be in [0, 1] and 0 <= policy.perturb_min_px <= policy.perturb_max_px")
 
@@ -201,7 +226,7 @@ class ForgeConfig(PreTrainedConfig):
         if not self.image_features:
             raise ValueError("forge needs a camera image among the inputs (observation.images.*)")
         kp = self.input_features.get(OBS_KEYPOINTS)
-        if kp is None and self.variant not in ("fm", "fm_affordance"):
+        if kp is None and (self.variant not in ("fm", "fm_affordance") or self.fm_current_keypoints):
             raise ValueError(
                 f"the dataset has no {OBS_KEYPOINTS}: build it with forge-build-sim or forge-convert-real "
                 "(which add the keypoint features), or train --policy.variant=fm"

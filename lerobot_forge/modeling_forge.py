@@ -21,7 +21,7 @@ from lerobot.policies.pretrained import PreTrainedPolicy
 from lerobot.utils.constants import ACTION, OBS_STATE
 from torch import Tensor
 
-from .augment import shift_augment
+from .augment import shift_augment, shift_image
 from .configuration_forge import ForgeConfig
 from .history import HistoryTable
 from .loading import (affordance_images, affordance_of, load_keypoint_model, motion_scale_from_dataset,
@@ -191,19 +191,34 @@ class ForgePolicy(PreTrainedPolicy):
         return x.unsqueeze(1).expand(x.shape[0], 1 if training else self.config.n_obs_steps, *x.shape[1:])
 
     def _perturb(self, plan_px: Tensor) -> Tensor:
-        """Shift each predicted keypoint by 1-5 px (random direction) with probability 0.5 (Sec. 3.3)."""
+        """Shift each predicted keypoint by 1-5 px (random direction) with probability 0.5 (Sec. 3.3): per
+        point and step ("independent"), or per point, growing linearly over the H steps ("drift")."""
         c = self.config
-        shift = torch.empty(plan_px.shape[:-1], device=plan_px.device).uniform_(c.perturb_min_px, c.perturb_max_px)
-        angle = torch.rand(plan_px.shape[:-1], device=plan_px.device) * 2 * torch.pi
+        drift = c.perturb_mode == "drift"
+        shape = (plan_px.shape[0], *plan_px.shape[2:-1]) if drift else plan_px.shape[:-1]  # (B, K) or (B, H, K)
+        shift = torch.empty(shape, device=plan_px.device).uniform_(c.perturb_min_px, c.perturb_max_px)
+        angle = torch.rand(shape, device=plan_px.device) * 2 * torch.pi
         offset = torch.stack([angle.cos(), angle.sin()], dim=-1) * shift[..., None]
-        on = (torch.rand(plan_px.shape[:-1], device=plan_px.device) < c.perturb_prob)[..., None]
+        on = (torch.rand(shape, device=plan_px.device) < c.perturb_prob)[..., None]
+        if drift:  # step h of H gets h / H of the point's offset
+            ramp = torch.arange(1, plan_px.shape[1] + 1, device=plan_px.device, dtype=plan_px.dtype) / plan_px.shape[1]
+            return plan_px + (offset * on)[:, None] * ramp.view(1, -1, 1, 1)
         return plan_px + offset * on
 
-    def _plan(self, batch: dict, image: Tensor, kp_hist: Tensor, training: bool) -> Tensor:
-        """System 1's keypoint condition, normalised and flat (B, plan_dim): see ActionFlow."""
+    def _plan(self, batch: dict, image: Tensor, kp_hist: Tensor | None, training: bool,
+              shift: Tensor | None = None) -> Tensor:
+        """System 1's keypoint condition, normalised and flat (B, plan_dim): see ActionFlow. `shift` (B, 2),
+        normalised units: System 1's shift augmentation, added to every point it is told (the plan is
+        sampled from the unshifted inputs, so System 2 sees what it was trained on)."""
         c = self.config
+        move = (lambda x: x + shift.view(shift.shape[0], *([1] * (x.dim() - 2)), 2)) if shift is not None else (lambda x: x)
         if c.variant in ("fm", "fm_affordance"):
-            return self._initial_points(batch).flatten(1)
+            parts = [move(self._initial_points(batch)).flatten(1)]
+            if c.fm_current_keypoints:
+                if kp_hist is None:
+                    raise KeyError(f"--policy.fm_current_keypoints=true conditions on {OBS_KEYPOINTS}, which this batch lacks")
+                parts.append(move(kp_hist[:, -1]).flatten(1))
+            return torch.cat(parts, dim=-1)
         idx = c.track_indices
         if c.variant == "gt_keypoints":
             if OBS_KEYPOINTS_FUTURE not in batch:
@@ -217,15 +232,15 @@ class ForgePolicy(PreTrainedPolicy):
             self.last_keypoint_plan = plan_px.detach()
             if training:
                 plan_px = self._perturb(plan_px)
-        plan = self._norm_kp(plan_px)  # (B, H, len(idx), 2): System 2 predicts only idx
-        current = kp_hist[:, -1, idx]  # x_t: the observed keypoints of the current step, normalised
+        plan = move(self._norm_kp(plan_px))  # (B, H, len(idx), 2): System 2 predicts only idx
+        current = move(kp_hist[:, -1, idx])  # x_t: the observed keypoints of the current step, normalised
         parts = [plan.flatten(1)]
         if c.condition_current_keypoints:
             if c.displacement:  # the plan as its motion from x_t, in System 2's own units
                 parts = [((plan - current[:, None]) / c.keypoint_motion_scale).flatten(1)]
             parts.insert(0, current.flatten(1))
         if c.uses_env_state:
-            parts.append(self._initial_points(batch).flatten(1))
+            parts.append(move(self._initial_points(batch)).flatten(1))
         return torch.cat(parts, dim=-1)
 
     @torch.no_grad()
@@ -268,7 +283,13 @@ class ForgePolicy(PreTrainedPolicy):
                                                        self.px_scale)
             loss = self.keypoint_flow.loss(image, kp_in, future, mask, reduction)
             return loss, {"loss_keypoints": loss.mean().item()}
-        plan = self._plan(batch, image, kp_hist, training=True)
+        shift = None
+        if c.action_shift_augment:  # one offset per sample for the image and every point System 1 is told
+            d = torch.randint(-c.action_shift_augment, c.action_shift_augment + 1, (image.shape[0], 2), device=image.device)
+            shift = d.to(self.px_scale.dtype) / self.px_scale
+        plan = self._plan(batch, image, kp_hist, training=True, shift=shift)
+        if shift is not None:
+            image = shift_image(image, d, c.action_shift_augment)
         state = self._history(batch, OBS_STATE, 2, training=True) if c.state_dim else None
         cond = self.action_flow.condition(image, state, plan, self._affordance(batch) if c.variant == "fm_affordance" else None)
         mask = None

@@ -122,7 +122,7 @@ class KeypointFlow(nn.Module):
 def plan_dim(cfg: ForgeConfig) -> int:
     """Length of System 1's flat keypoint condition (see ActionFlow)."""
     if cfg.variant in ("fm", "fm_affordance"):
-        return 2 * 2
+        return 2 * 2 + (cfg.num_keypoints * 2 if cfg.fm_current_keypoints else 0)
     steps = cfg.horizon + (1 if cfg.condition_current_keypoints else 0)
     return steps * len(cfg.track_indices) * 2 + (2 * 2 if cfg.uses_env_state else 0)
 
@@ -135,24 +135,28 @@ class ActionFlow(nn.Module):
     initial hitting and target points (`observation.environment_state`), or with
     condition_current_keypoints / condition_initial_points off the plan alone; atm the tool points'
     tracks likewise, always with the initial points; fm and fm_affordance those initial points only:
-    every method gets the image, state and the initial hitting and target points (Sec. 4.1). fm_affordance adds E_aff(I_aff), a
-    time-invariant image feature (Appx. A)."""
+    every method gets the image, state and the initial hitting and target points (Sec. 4.1); fm with
+    fm_current_keypoints x_t besides. fm_affordance adds E_aff(I_aff), a time-invariant image feature (Appx. A).
+    With action_use_image=false there is no image encoder: state and keypoints alone."""
 
     def __init__(self, cfg: ForgeConfig):
         super().__init__()
         self.cfg = cfg
-        self.image = ImageEncoder(cfg)
+        self.image = ImageEncoder(cfg) if cfg.action_use_image else None
         self.state = mlp(cfg.n_obs_steps * cfg.state_dim, cfg.hidden_dim // 2, cfg.hidden_dim) if cfg.state_dim else None
         self.plan = mlp(plan_dim(cfg), cfg.keypoint_feature_dim, cfg.hidden_dim)
         self.affordance = ImageEncoder(cfg) if cfg.variant == "fm_affordance" else None  # E_aff
-        cond = cfg.image_feature_dim + cfg.keypoint_feature_dim + (cfg.hidden_dim // 2 if cfg.state_dim else 0)
+        cond = cfg.keypoint_feature_dim + (cfg.hidden_dim // 2 if cfg.state_dim else 0)
+        cond += cfg.image_feature_dim if self.image is not None else 0
         cond += cfg.image_feature_dim if self.affordance is not None else 0
         self.velocity = VelocityMLP((cfg.chunk_size, cfg.action_dim), cond, cfg.hidden_dim, cfg.num_blocks,
                                     cfg.time_embed_dim)
 
     def condition(self, image: Tensor, state_hist: Tensor | None, plan: Tensor,
                   affordance: Tensor | None = None) -> Tensor:
-        parts = [self.image(image), self.plan(plan.flatten(1))]
+        parts = [self.plan(plan.flatten(1))]
+        if self.image is not None:
+            parts.insert(0, self.image(image))
         if self.state is not None:
             parts.append(self.state(state_hist.flatten(1)))
         if self.affordance is not None:

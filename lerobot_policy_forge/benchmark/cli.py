@@ -2,7 +2,8 @@
 
     forge-benchmark --dataset data/toolhit --out outputs/benchmark --table all --steps 1500
 
-  main            Tab. 1, 4-to-3: forge, forge_full (System 1 also told x_t and the initial points), fm, dp, atm
+  main            Tab. 1, 4-to-3: forge, forge_full (System 1 also told x_t and the initial points), fm,
+                  fm_xt (FM told x_t), dp, atm
   planner         System 2's plans against copying x_t and constant velocity, on held-out episodes
                   (--planner-dataset), at every checkpoint of the stage-1 run (planner_metric.py)
   representation  Tab. 2: fm, fm_affordance (+ affordance image), fm_keypoints (+ oracle keypoint trajectories)

@@ -10,7 +10,7 @@ from pathlib import Path
 from lerobot_forge.spec import TOOLS, UNSEEN_TOOLS
 
 TABLES = {
-    "main": ["forge", "forge_full", "fm", "dp", "atm"],
+    "main": ["forge", "forge_full", "fm", "fm_xt", "dp", "atm"],
     "representation": ["fm", "fm_affordance", "fm_keypoints"],
     "diversity": ["forge_1to6", "forge_4to3", "forge_6to1"],
     # not in the paper: the main table's FORGE checkpoint told keypoints from the online tracker a robot runs
@@ -18,7 +18,7 @@ TABLES = {
 }
 LABELS = {
     "forge": "FORGE", "forge_full": "FORGE, System 1 also told x_t and the initial points",
-    "fm": "FM", "dp": "DP (LeRobot diffusion)",
+    "fm": "FM", "fm_xt": "FM + x_t", "dp": "DP (LeRobot diffusion)",
     "atm": "ATM-style", "fm_affordance": "FM + affordance image", "fm_keypoints": "FM + keypoint trajectories (oracle)",
     "forge_1to6": "FORGE (1-to-6)", "forge_4to3": "FORGE (4-to-3)", "forge_6to1": "FORGE (6-to-1)",
     "forge_tracked": "FORGE, tracked keypoints",
@@ -109,7 +109,8 @@ def methods(out: Path) -> dict[str, Method]:
     return {
         "forge": Method("forge", "forge", list(UNSEEN_TOOLS)),
         "forge_full": Method("forge_full", "forge_full", list(UNSEEN_TOOLS)),
-        "fm": Method("fm", "fm", list(UNSEEN_TOOLS)), "dp": Method("dp", "dp", list(UNSEEN_TOOLS)), "atm": Method("atm", "atm", list(UNSEEN_TOOLS)),
+        "fm": Method("fm", "fm", list(UNSEEN_TOOLS)), "fm_xt": Method("fm_xt", "fm_xt", list(UNSEEN_TOOLS)),
+        "dp": Method("dp", "dp", list(UNSEEN_TOOLS)), "atm": Method("atm", "atm", list(UNSEEN_TOOLS)),
         "fm_affordance": Method("fm_affordance", "fm_affordance", list(UNSEEN_TOOLS)),
         "fm_keypoints": Method("fm_keypoints", "fm_keypoints", list(UNSEEN_TOOLS), ["--env.oracle_keypoints=true"]),
         "forge_1to6": Method("forge_1to6", "forge_1to6", others),
@@ -146,6 +147,8 @@ def runs(out: Path, preset: str, keypoint_history: str = "absolute", keypoint_sh
         "forge": Run("forge", "seen", [*s2, *plans, stage1("stage1"), *PLAN_ONLY], ["stage1"]),
         "forge_full": Run("forge_full", "seen", [*s2, *plans, stage1("stage1"), *FULL_CONDITION], ["stage1"]),
         "fm": Run("fm", "seen", [*s2, "--policy.variant=fm"]),
+        # FM told the current keypoints as forge_full's System 1 is: what the plan adds beyond x_t
+        "fm_xt": Run("fm_xt", "seen", [*s2, "--policy.variant=fm", "--policy.fm_current_keypoints=true"]),
         "dp": Run("dp", "seen", DP_FLAGS[preset]),
         "atm": Run("atm", "seen", [*s2, *plans, "--policy.variant=atm", stage1("stage1_atm")], ["stage1_atm"]),
         "fm_affordance": Run("fm_affordance", "seen", [*s2, "--policy.variant=fm_affordance",
