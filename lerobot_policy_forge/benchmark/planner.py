@@ -18,7 +18,10 @@ from .planner_metric import checkpoints, linear_history_plans, load_frames, plan
 
 PLANS = {"one_sample": "System 2, one sample", "mean_of_n": "System 2, mean of the samples",
          "copy": "copying x_t (no skill)", "constant_velocity": "constant velocity from the history",
-         "linear_history": "linear fit on the history's displacements (training set)"}
+         "linear_history": "linear fit on the history's displacements (training set)",
+         "one_sample_image_blank": "System 2, one sample, blank grey image",
+         "one_sample_image_shuffled": "System 2, one sample, images shuffled across frames",
+         "one_sample_image_other_tool": "System 2, one sample, another tool's image"}
 
 
 def _seeds(root: Path) -> set[int]:
@@ -51,7 +54,7 @@ def run_planner(args) -> dict:
     # the sampling steps enter the cache's name only when set, so the caches written before the option still match
     steps = "" if args.keypoint_steps is None else f"|steps{args.keypoint_steps}"
     sig = hashlib.sha1(f"{held_out}|{info['total_frames']}|{args.planner_stride}|{args.planner_samples}|"
-                       f"{sorted(extra)}{steps}".encode()).hexdigest()[:10]
+                       f"{sorted(extra)}{steps}|image_ablations".encode()).hexdigest()[:10]
     cache = args.out / "planner" / f"stage1_{sig}.json"
     cache.parent.mkdir(parents=True, exist_ok=True)
     curve = planner_curve(run_dir, frames, cache, args.planner_samples, extra, args.keypoint_steps)
@@ -91,7 +94,7 @@ def training_gap(args, run_dir: Path, n_held_out: int, n_obs_steps: int, idx: li
     extra = {"linear_history": linear_history_plans(args.dataset, frames, n_obs_steps - 1, idx)} if n_obs_steps > 1 else {}
     steps = "" if args.keypoint_steps is None else f"|steps{args.keypoint_steps}"
     sig = hashlib.sha1(f"train|{args.dataset}|{info['total_frames']}|{stride}|{args.planner_samples}|"
-                       f"{sorted(extra)}{steps}".encode()).hexdigest()[:10]
+                       f"{sorted(extra)}{steps}|image_ablations".encode()).hexdigest()[:10]
     train = {c["step"]: c for c in planner_curve(run_dir, frames, args.out / "planner" / f"stage1_{sig}.json",
                                                  args.planner_samples, extra, args.keypoint_steps)}
     rows = []
@@ -144,6 +147,9 @@ def planner_markdown(t: dict) -> str:
     v = t["verdict"]
     lines.append(f"\n**Does it plan?** {v['criterion']}: ADE ratio {v['ade_ratio']:.2f}, hitting-point ratio "
                  f"{v['hit_ratio']:.2f}: **{'yes' if v['plans'] else 'no'}**.\n")
+    if "image_ratio" in v:
+        lines.append(f"**Does it read the image?** {v['image_criterion']}: ratio {v['image_ratio']:.2f}: "
+                     f"**{'yes' if v['reads_image'] else 'no'}**.\n")
     lines.append("Learning curve, unseen tools (ADE px, one sample / mean of the samples; copy and constant velocity beside):\n")
     lines.append("| step | one sample | mean of the samples | hit (one sample) | copy | constant velocity |")
     lines.append("|---|---|---|---|---|---|")

@@ -13,7 +13,8 @@ a plan is the pixel distance to the recorded X_{t+1:t+H}, over the unpadded step
 against plans that need no network: `copy` (x_t repeated: standing still), `constant_velocity`
 (x_t + h (x_t - x_{t-1}), the history's last motion) and `linear_history` (a least-squares map from
 the history's displacements to the next H, fitted on the training set: how much of the future the
-keypoint history alone predicts). Reported per tool and for the seen and unseen
+keypoint history alone predicts). Whether System 2 reads its image: one sample again with each frame's image
+blank, shuffled across frames, or from another tool (`one_sample_image_*`; `verdict`'s `reads_image`). Reported per tool and for the seen and unseen
 tools; `planner_table` runs it for every saved checkpoint of a run (the learning curve).
 """
 
@@ -30,6 +31,7 @@ from lerobot_forge.spec import KEYPOINTS_FUTURE_IS_PAD, OBS_KEYPOINTS, OBS_KEYPO
 
 
 METRICS = ("ade", "fde", "hit")
+IMAGE_RATIO = 1.1  # System 2 reads its image when another frame's image costs it >= 10 % more ADE
 
 
 def load_frames(root: Path, repo_id: str, stride: int = 2, n_obs_steps: int = 1) -> dict:
@@ -74,6 +76,22 @@ def sample_plans(policy, images: torch.Tensor, hist_px: np.ndarray, samples: int
         plan = policy._denorm_kp(flow.sample_from(rep, cur))
         out.append(plan.view(n, samples, *plan.shape[1:]).numpy())
     return np.concatenate(out)
+
+
+def ablated_images(frames: dict, seed: int = 0) -> dict[str, torch.Tensor]:
+    """The frames' images replaced, to see whether System 2 reads them: `blank` (mid grey), `shuffled` (each
+    frame gets another frame's image, one fixed permutation over all frames), `other_tool` (each frame gets
+    the image of a random frame of another tool). The keypoint history is each frame's own."""
+    images, tools = frames["images"], np.asarray(frames["tool"])
+    rng = np.random.default_rng(seed)
+    n = len(images)
+    perm = rng.permutation(n)
+    other = np.empty(n, dtype=int)
+    for i in range(n):
+        pool = np.flatnonzero(tools != tools[i])
+        other[i] = rng.choice(pool) if len(pool) else i
+    return {"blank": torch.full_like(images, 0.5), "shuffled": images[torch.from_numpy(perm)],
+            "other_tool": images[torch.from_numpy(other)]}
 
 
 def errors(plan: np.ndarray, future: np.ndarray, pad: np.ndarray) -> dict[str, np.ndarray]:
@@ -155,6 +173,8 @@ def evaluate_checkpoint(model_dir: Path, frames: dict, samples: int = 8, seed: i
     plans = sample_plans(policy, frames["images"], hist, samples, seed)
     future, pad = frames["future"][:, :, idx], frames["pad"]
     per_frame = {"one_sample": errors(plans[:, 0], future, pad), "mean_of_n": errors(plans.mean(1), future, pad)}
+    for name, images in ablated_images(frames, seed).items():  # the same noise: only the image differs
+        per_frame[f"one_sample_image_{name}"] = errors(sample_plans(policy, images, hist, samples, seed)[:, 0], future, pad)
     per_frame.update({k: errors(v, future, pad) for k, v in {**baselines(frames, idx), **(extra_plans or {})}.items()})
     return {"keypoint_coords": policy.config.keypoint_coords, "keypoint_motion_scale": policy.config.keypoint_motion_scale,
             "system2_steps": policy.keypoint_flow.inference_steps, **summarise(per_frame, frames["tool"])}
@@ -174,8 +194,14 @@ def verdict(last: dict, ratio: float = 0.7) -> dict:
     """Does the planner plan? one sample's ADE and hitting-point error <= ratio x copying x_t, unseen tools."""
     one, copy = last["one_sample"]["unseen"], last["copy"]["unseen"]
     ade_ratio, hit_ratio = one["ade"] / copy["ade"], one["hit"] / copy["hit"]
-    return {"criterion": f"unseen tools: one sample's ADE and hitting-point ADE <= {ratio} x copying x_t",
-            "ade_ratio": ade_ratio, "hit_ratio": hit_ratio, "plans": bool(ade_ratio <= ratio and hit_ratio <= ratio)}
+    out = {"criterion": f"unseen tools: one sample's ADE and hitting-point ADE <= {ratio} x copying x_t",
+           "ade_ratio": ade_ratio, "hit_ratio": hit_ratio, "plans": bool(ade_ratio <= ratio and hit_ratio <= ratio)}
+    if "one_sample_image_shuffled" in last:  # a checkpoint measured with the image ablations
+        shuffled = last["one_sample_image_shuffled"]["unseen"]["ade"] / one["ade"]
+        out.update({"image_criterion": f"unseen tools: one sample's ADE with the images shuffled across frames >= "
+                                       f"{IMAGE_RATIO} x with its own", "image_ratio": shuffled,
+                    "reads_image": bool(shuffled >= IMAGE_RATIO)})
+    return out
 
 
 def planner_curve(run_dir: Path, frames: dict, cache: Path | None = None, samples: int = 8,
