@@ -38,6 +38,25 @@ def test_discovered_by_register_third_party_plugins(tmp_path):
     assert run([sys.executable, "-c", code], cwd=tmp_path).stdout.strip().endswith("ok")
 
 
+def test_the_policy_imports_by_lerobots_three_names_without_the_simulator(tmp_path):
+    code = (
+        "import sys\n"
+        "import lerobot_forge\n"
+        "assert 'lerobot' not in sys.modules, 'the constants alone do not import LeRobot'\n"
+        "from lerobot_forge import ForgeConfig, ForgePolicy, make_forge_pre_post_processors\n"
+        "from lerobot.policies.pretrained import PreTrainedPolicy\n"
+        "assert issubclass(ForgePolicy, PreTrainedPolicy) and ForgePolicy.config_class is ForgeConfig\n"
+        "assert callable(make_forge_pre_post_processors)\n"
+        "assert 'mujoco' not in sys.modules and 'gym_toolhit' not in sys.modules\n"
+        "print('ok')\n"
+    )
+    assert run([sys.executable, "-c", code], cwd=tmp_path).stdout.strip().endswith("ok")
+    with pytest.raises(AttributeError, match="no attribute 'ForgePolcy'"):
+        import lerobot_forge
+
+        lerobot_forge.ForgePolcy  # noqa: B018
+
+
 def test_toolhit_parses_through_lerobot_config_parser():
     import lerobot_policy_forge  # noqa: F401
     from lerobot.envs.configs import EnvConfig
