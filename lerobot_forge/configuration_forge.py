@@ -22,7 +22,7 @@ PERTURB_MODES = ("independent", "drift")
 VARIANTS = ("forge", "fm", "gt_keypoints", "atm", "fm_affordance")
 TOOL_POINTS_FIRST = 2  # keypoints[2:] are the tool points (mask + farthest-point sampling); 0, 1 hitting, target
 KEYPOINT_COORDS = ("displacement", "absolute")
-KEYPOINT_HISTORY = ("relative", "absolute")
+KEYPOINT_HISTORY = ("relative", "absolute", "current")
 # what a version-1 config.json meant by the fields version 2 added (from_pretrained restores these)
 LEGACY_V1 = {"keypoint_coords": "absolute", "condition_initial_points": False}
 
@@ -56,7 +56,9 @@ class ForgeConfig(PreTrainedConfig):
     # what System 2's keypoint encoder E_kp reads of the history: "absolute", the normalised points of every
     # step (the default, and what checkpoints without this field read); "relative", x_t and each earlier
     # step's offset from it in motion units, (x_{t-k} - x_t) / keypoint_motion_scale (absolute points spread
-    # ~5x more than a step's motion: the motion the history shows is a small difference of large inputs)
+    # ~5x more than a step's motion: the motion the history shows is a small difference of large inputs);
+    # "current", x_t alone (Eq. 2 as written: pi(X | o_t, x_t)), so that the motion so far must be read
+    # from the image, not extrapolated from the points. System 1 keeps its n_obs_steps history either way
     keypoint_history: str = "absolute"
     # System 2's training only: every sample's image and all its keypoints (history and future) moved by one
     # random whole-pixel offset in [-N, N] (the image edge-padded; DP's random crop with the points moved

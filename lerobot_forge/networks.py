@@ -58,13 +58,17 @@ class KeypointFlow(nn.Module):
         self.cfg = cfg
         k, h = len(cfg.track_indices), cfg.horizon  # K tracked points (all 7; the 5 tool points for atm)
         self.image = ImageEncoder(cfg)
-        self.kp_encoder = mlp(cfg.n_obs_steps * k * 2, cfg.keypoint_feature_dim, cfg.hidden_dim)  # E_kp
+        steps = 1 if cfg.keypoint_history == "current" else cfg.n_obs_steps
+        self.kp_encoder = mlp(steps * k * 2, cfg.keypoint_feature_dim, cfg.hidden_dim)  # E_kp
         self.velocity = VelocityMLP((h, k, 2), cfg.image_feature_dim + cfg.keypoint_feature_dim, cfg.hidden_dim,
                                     cfg.num_blocks, cfg.time_embed_dim)
 
     def kp_input(self, kp_hist: Tensor) -> Tensor:
         """What E_kp reads (B, n_obs * K * 2) of kp_hist (B, n_obs, K, 2) normalised: with
-        keypoint_history="relative" the earlier steps as offsets from x_t in motion units, then x_t."""
+        keypoint_history="relative" the earlier steps as offsets from x_t in motion units, then x_t; with
+        "current" x_t alone (B, K * 2)."""
+        if self.cfg.keypoint_history == "current":
+            return kp_hist[:, -1].flatten(1)
         if self.cfg.keypoint_history == "relative" and kp_hist.shape[1] > 1:
             current = kp_hist[:, -1:]
             kp_hist = torch.cat([(kp_hist[:, :-1] - current) / self._scale(), current], dim=1)

@@ -80,9 +80,9 @@ def parse_args(argv=None):
                         "--seed-offset 50000)")
     p.add_argument("--planner-stride", type=int, default=2, help="--table planner: every N-th frame is measured")
     p.add_argument("--planner-samples", type=int, default=8, help="--table planner: System 2 samples per frame")
-    p.add_argument("--keypoint-history", default="absolute", choices=["absolute", "relative"],
-                   help="System 2's --policy.keypoint_history (stage 2 takes it from stage 1): absolute points, or "
-                        "offsets from x_t in motion units (docs/policy.md)")
+    p.add_argument("--keypoint-history", default="absolute", choices=["absolute", "relative", "current"],
+                   help="System 2's --policy.keypoint_history (stage 2 takes it from stage 1): absolute points, "
+                        "offsets from x_t in motion units, or x_t alone (Eq. 2; docs/policy.md)")
     p.add_argument("--keypoint-shift", type=int, default=8,
                    help="System 2's training augmentation --policy.keypoint_shift_augment: the image and its "
                         "keypoints moved by one random offset of up to N pixels (default 8, measured at 64 px; "

@@ -267,6 +267,23 @@ def test_system2_reads_its_history_relative_to_x_t():
     assert torch.equal(absolute.kp_input(hist), hist.flatten(1))
 
 
+def test_system2_with_the_current_keypoints_alone_ignores_the_earlier_steps():
+    """keypoint_history="current" (Eq. 2 as written): E_kp reads x_t only, so earlier steps change nothing
+    of the plan, while System 1 keeps its history."""
+    policy = randomise(make("keypoints", n_obs_steps=3, keypoint_motion_scale=0.25, keypoint_history="current"))
+    flow = policy.keypoint_flow
+    assert flow.kp_encoder[0].in_features == 7 * 2
+    hist, image = torch.rand(2, 3, 7, 2), torch.rand(2, 3, 32, 32)
+    other = hist.clone()
+    other[:, :2] += 0.4  # another motion so far, the same x_t
+    g = lambda: torch.Generator().manual_seed(0)  # noqa: E731
+    plan = flow.sample_from(flow.condition(image, hist), hist[:, -1], g())
+    assert torch.equal(plan, flow.sample_from(flow.condition(image, other), other[:, -1], g()))
+    moved = hist.clone()
+    moved[:, -1] += 0.1
+    assert not torch.allclose(plan, flow.sample_from(flow.condition(image, moved), moved[:, -1], g()))
+
+
 def test_a_checkpoint_saved_before_the_relative_history_reads_absolute_points():
     """fixtures/forge_v2_stage1: a version-2 System 2 with history 3 saved by the code before keypoint_history
     (its config.json has no such key), with its plan for fixed inputs and noise: it loads as "absolute" and
