@@ -163,6 +163,22 @@ class ForgePolicy(PreTrainedPolicy):
     def _denorm_kp(self, x: Tensor) -> Tensor:
         return (x + 1.0) * self.px_scale
 
+    def _inference_image(self, batch: dict) -> Tensor:
+        """The current camera image, refused unless it has the size the policy was trained on: its keypoints
+        are pixels of that image, so another size would scale every point it is told or plans by the ratio."""
+        key = self.config.image_key
+        if key not in batch:
+            raise KeyError(f"the observation has no {key}, the camera this policy was trained on "
+                           f"(it has {sorted(k for k in batch if k.startswith('observation.images'))})")
+        image = self._current(batch, key)
+        h, w = image.shape[-2:]
+        want = tuple(self.config.image_size)
+        if (h, w) != want:
+            raise ValueError(f"{key} is {h}x{w} px but this policy was trained on {want[0]}x{want[1]} px, and its "
+                             f"keypoints are pixels of that image: evaluate at that size (lerobot-eval "
+                             f"--env.observation_height={want[0]} --env.observation_width={want[1]})")
+        return image
+
     def _current(self, batch: dict, key: str) -> Tensor:
         """The last history step of a windowed tensor, or the tensor itself at inference."""
         x = batch[key]
@@ -305,7 +321,7 @@ class ForgePolicy(PreTrainedPolicy):
         if self.keypoint_flow is None:
             raise RuntimeError(f"--policy.variant={self.config.variant} has no System 2")
         batch = self._unflatten(batch)
-        image = self._current(batch, self.config.image_key)
+        image = self._inference_image(batch)
         kp_hist = self._kp_hist(batch)
         self.last_keypoint_plan = self._denorm_kp(self.keypoint_flow.sample(image, kp_hist[:, :, self.config.track_indices]))
         return self.last_keypoint_plan
@@ -317,7 +333,7 @@ class ForgePolicy(PreTrainedPolicy):
             raise RuntimeError("this is a stage-1 (keypoints) forge model: it predicts keypoint plans "
                                "(predict_keypoints), not actions; train stage 2 with --policy.stage=actions")
         batch = self._unflatten(batch)
-        image = self._current(batch, c.image_key)
+        image = self._inference_image(batch)
         kp_hist = self._kp_hist(batch)
         plan = self._plan(batch, image, kp_hist, training=False)
         state = self._history(batch, OBS_STATE, 2) if c.state_dim else None
