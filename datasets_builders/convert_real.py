@@ -101,8 +101,9 @@ def main(argv: list[str] | None = None) -> None:
                   "(--flip-vertical no keeps them as stored)")
         n, episodes = open_input(args.format, args.input, args.camera, args.fps, flip_vertical=flip)
         if args.first_frames:
-            written = write_first_frames(episodes, args.first_frames)
-            print(f"wrote {len(written)} first-frame PNGs and annotations_template.json to {args.first_frames}")
+            written, kept, added = write_first_frames(episodes, args.first_frames)
+            note = f" (its {kept} existing entries kept as they were, {added} new added blank)" if kept else ""
+            print(f"wrote {len(written)} first-frame PNGs and annotations_template.json{note} to {args.first_frames}")
             return
         for flag in ("annotations", "root", "repo_id"):
             if getattr(args, flag) is None:

@@ -101,12 +101,14 @@ def annotation_for(annotations: dict[str, dict], name: str, image_hw: tuple[int,
     return out
 
 
-def write_first_frames(episodes, out: Path) -> list[Path]:
+def write_first_frames(episodes, out: Path) -> tuple[list[Path], int, int]:
     """One PNG per episode: the first frame, enlarged to >= 512 px, with a labelled pixel grid, so
-    the hitting and target point can be read off without a GUI; plus an annotation template."""
+    the hitting and target point can be read off without a GUI; plus an annotation template (see
+    write_template: a filled one is kept). Returns (the PNGs, template entries kept, entries added)."""
     import cv2
 
     out.mkdir(parents=True, exist_ok=True)
+    read_template(out / "annotations_template.json")  # a broken one stops us before the PNGs, not after
     written, template = [], {}
     for name, load in tqdm(episodes, desc="first frames", unit="ep"):
         frame = load().frames[0]
@@ -123,9 +125,40 @@ def write_first_frames(episodes, out: Path) -> list[Path]:
         p = out / f"{name}.png"
         cv2.imwrite(str(p), img)
         written.append(p)
-        template[name] = {"hit_point": None, "target_point": None, "tool": None, "pattern": 1}
-    (out / "annotations_template.json").write_text(json.dumps({"episodes": template}, indent=1))
-    return written
+        template[name] = dict(BLANK)
+    kept, added = write_template(out / "annotations_template.json", template)
+    return written, kept, added
+
+
+BLANK = {"hit_point": None, "target_point": None, "tool": None, "pattern": 1}
+
+
+def read_template(path: Path) -> dict[str, dict]:
+    """The episodes of an existing template at `path` ({} when there is none); ConvertError, leaving the file
+    alone, when it is not one."""
+    if not path.exists():
+        return {}
+    try:
+        old = json.loads(path.read_text())["episodes"]
+        if not isinstance(old, dict):
+            raise TypeError(f"'episodes' is a {type(old).__name__}, not a mapping")
+    except (ValueError, KeyError, TypeError) as e:
+        raise ConvertError(f"{path} exists and is not an annotation template ({type(e).__name__}: {e}); fix it, "
+                           "or move it away for a fresh one: nothing was written over it") from None
+    return old
+
+
+def write_template(path: Path, template: dict[str, dict]) -> tuple[int, int]:
+    """Write the annotation template, keeping whatever a person already wrote into one at `path`: its
+    entries stay as they are (with any fields or episodes the new one lacks) and only episodes it has no
+    entry for are added blank. Returns (entries kept, entries added). A file that is not an annotation
+    template (e.g. half-edited JSON) is never touched: ConvertError."""
+    old = read_template(path)
+    added = {k: v for k, v in template.items() if k not in old}
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps({"episodes": {**old, **added}}, indent=1))
+    tmp.replace(path)  # all or nothing: a kill never leaves half a file where the clicks were
+    return len(old), len(added)
 
 
 def annotation_key(ann: dict) -> str:

@@ -103,6 +103,29 @@ def test_first_frame_pngs_and_template_for_annotating(episodes, tmp_path, capsys
     assert "episode demo_0: annotation hit_point missing" in err
 
 
+def test_a_rerun_of_first_frames_keeps_the_annotations_a_person_wrote(episodes, tmp_path, capsys):
+    inp, _ = write("hdf5", tmp_path, episodes)
+    frames = tmp_path / "frames"
+    main(["--input", str(inp), "--format", "hdf5", "--first-frames", str(frames)])
+    template = frames / "annotations_template.json"
+    filled = json.loads(template.read_text())
+    filled["episodes"]["demo_0"].update(hit_point=[12, 20], target_point=[40, 33], tool="book", note="mine")
+    del filled["episodes"]["demo_1"]  # an episode the person has not reached: the rerun adds it back blank
+    template.write_text(json.dumps(filled))
+    capsys.readouterr()
+    main(["--input", str(inp), "--format", "hdf5", "--first-frames", str(frames)])
+    assert "1 existing entries kept" in capsys.readouterr().out
+    again = json.loads(template.read_text())["episodes"]
+    assert again["demo_0"] == filled["episodes"]["demo_0"], "the clicks are still there"
+    assert again["demo_1"]["hit_point"] is None
+    assert not list(frames.glob("*.tmp"))
+    # a half-edited file is never written over: one line, the file as it was
+    template.write_text('{"episodes": {"demo_0": {"hit_point": [12, 20],')
+    err = error_of(["--input", str(inp), "--format", "hdf5", "--first-frames", str(frames)], capsys)
+    assert "is not an annotation template" in err and "nothing was written over it" in err
+    assert template.read_text() == '{"episodes": {"demo_0": {"hit_point": [12, 20],'
+
+
 def test_killed_conversion_resumes_without_loss_or_duplicates(tmp_path):
     import signal
     import time
