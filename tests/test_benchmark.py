@@ -242,6 +242,8 @@ def test_bad_flags_are_one_line_errors(tmp_path):
                            (["--table", "planner", "--planner-dataset", str(tmp_path / "none")], "is not a LeRobotDataset"),
                            (["--stage1-steps", "0"], "--stage1-steps must be >= 1"),
                            (["--seeds", "1,1"], "give distinct integers"),
+                           (["--seeds", ""], "--seeds '' is empty"),
+                           (["--methods", " , "], "--methods ' , ' is empty"),
                            (["--seeds", "a"], "comma list of integers"),
                            (["--curve", "1.5"], "fractions of --steps in (0, 1)"),
                            (["--keypoint-steps", "0"], "--keypoint-steps 0: integration steps >= 1"),

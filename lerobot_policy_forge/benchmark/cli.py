@@ -142,6 +142,9 @@ def parse_args(argv=None):
         p.error(f"--eval-settings {args.eval_settings!r}: a comma list of settings 1, 2, 3")
     if not args.eval_settings or any(s not in SETTINGS for s in args.eval_settings):
         p.error(f"--eval-settings: choose from {SETTINGS}")
+    for flag in ("seeds", "methods"):  # given but empty (e.g. an unset shell variable): never read as the default
+        if getattr(args, flag) is not None and not getattr(args, flag).replace(",", "").strip():
+            p.error(f"--{flag} {getattr(args, flag)!r} is empty: name at least one, or leave the flag out for the default")
     try:
         args.seeds = [int(x) for x in (args.seeds or str(args.train_seed)).split(",") if x.strip()]
         args.curve = sorted({float(x) for x in args.curve.split(",") if x.strip()})
