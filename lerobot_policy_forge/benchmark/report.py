@@ -117,9 +117,12 @@ Both FORGE's and LeRobot's diffusion schedulers warm the learning rate up linear
 with `--steps 500` every method trains its whole run in warm-up (the same for all, but far from
 converged), so a run at that budget compares methods early in training, not trained policies.
 
-**Hypotheses.** Each is judged on our numbers by one-sided two-proportion z-tests at 0.05:
-*held* when every comparison it needs is significant in the paper's direction, *contradicted* when
-one is significant the other way, *not held* otherwise.
+**Hypotheses.** Each comparison is tested one-sided at 0.05 in two ways, both printed: the pooled
+two-proportion z-test, which counts every rollout as an independent coin, and the **seed-aware** test
+that decides: a cluster bootstrap over the rows' training seeds with the evaluation scenes resampled and
+kept paired (every seed of every row is rolled out on the same scenes; `lerobot_policy_forge/benchmark/seed_stats.py`).
+A hypothesis is *held* when every comparison it needs is significant by the seed-aware test in the
+paper's direction, *contradicted* when one is significant the other way, *not held* otherwise.
 """
 
 
