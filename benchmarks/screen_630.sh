@@ -9,7 +9,7 @@ PY=.venv/bin/python
 export MUJOCO_GL=${MUJOCO_GL:-egl} HF_HUB_OFFLINE=1
 DATA=outputs/data/toolhit64_630 EVAL=outputs/data/toolhit64_eval OUT=outputs/benchmark630
 JSON=benchmarks/results/screen_system1.json
-A=${1:-default,shift4} B=${2:-no_image,drift}
+A=${1:-default,drift} B=${2:-shift4,no_image}
 
 .venv/bin/forge-build-sim --tools all --settings 1,2,3 --episodes 30 --image-size 64 --root $DATA --repo-id local/toolhit64_630
 # the held-out episodes of the planner table (seeds no training build holds), while stage 1 trains
