@@ -6,11 +6,47 @@ Every flag, the loop, the checkpoints and their resume are lerobot-train's; the 
 sample comes from: `InMemoryLeRobotDataset` decodes every frame once at start and answers each sample by
 tensor indexing (docs/policy.md, "Training speed", has the measured gain). With data in memory a
 DataLoader worker only costs a core, so `--num_workers` defaults to 0 here (lerobot-train's is 4).
+
+A killed run continues with the same command plus `--resume=true`: forge-train finds the run's last
+checkpoint in its --output_dir and hands lerobot-train the `--config_path` it wants for that.
 """
 
 from __future__ import annotations
 
 import sys
+from pathlib import Path
+
+
+def flag(argv: list[str], name: str) -> str | None:
+    """The value of --name=VALUE or --name VALUE in argv (the last one given), else None."""
+    value = None
+    for i, a in enumerate(argv):
+        if a.startswith(f"--{name}="):
+            value = a.split("=", 1)[1]
+        elif a == f"--{name}" and i + 1 < len(argv):
+            value = argv[i + 1]
+    return value
+
+
+def resumed(argv: list[str]) -> list[str]:
+    """argv for lerobot-train: unchanged for a new run; for an --output_dir that holds a stopped run, with
+    --resume=true, that run's saved config (the flags it was started with) and the overrides lerobot-train
+    takes on a resume; without --resume=true a one-line refusal that says what to add."""
+    out, resume = flag(argv, "output_dir"), (flag(argv, "resume") or "false").lower() in ("true", "1", "yes")
+    if out is None or flag(argv, "config_path") is not None or not Path(out).exists():
+        return argv
+    saved = Path(out) / "checkpoints" / "last" / "pretrained_model" / "train_config.json"
+    if not saved.exists():
+        raise SystemExit(f"forge-train: --output_dir {out} exists but holds no checkpoint (a run stopped before its "
+                         "first save?): remove it, or choose another --output_dir")
+    step = (Path(out) / "checkpoints" / "last").resolve().name
+    if not resume:
+        raise SystemExit(f"forge-train: --output_dir {out} holds a run stopped at step {step.lstrip('0') or 0}: add "
+                         "--resume=true to continue it, or choose another --output_dir")
+    keep = [a for a in argv if a.split("=", 1)[0] in ("--steps", "--num_workers", "--save_freq", "--log_freq")]
+    print(f"forge-train: resuming {out} from step {step.lstrip('0') or 0} with the flags it was started with "
+          f"({saved})", flush=True)
+    return ["--resume=true", f"--config_path={saved}", *keep]
 
 
 def in_memory(make_train_eval_datasets):
@@ -30,7 +66,7 @@ def in_memory(make_train_eval_datasets):
 def main(argv: list[str] | None = None) -> None:
     import lerobot.scripts.lerobot_train as lerobot_train
 
-    argv = list(sys.argv[1:] if argv is None else argv)
+    argv = resumed(list(sys.argv[1:] if argv is None else argv))
     if not any(a.startswith("--num_workers") for a in argv):
         argv.append("--num_workers=0")
     # LeRobot builds the training dataset inside train() with no hook for another dataset class; the

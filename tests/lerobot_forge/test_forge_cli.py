@@ -91,3 +91,34 @@ def test_two_process_training_with_torchrun(tiny_toolhit, tmp_path):
     sys2 = [k for k in w1 if k.startswith("keypoint_flow.")]
     assert sys2 and all(torch.equal(w1[k], w2[k]) for k in sys2), "System 2 changed during 2-process stage 2"
     assert any(k.startswith("action_flow.") for k in w2)
+
+
+def test_a_killed_forge_train_resumes_with_the_same_command_and_resume_true(tiny_toolhit, tmp_path):
+    import signal
+    import time
+
+    out = tmp_path / "run"
+    cmd = [str(BIN / "forge-train"), f"--dataset.repo_id={REPO}", f"--dataset.root={tiny_toolhit}",
+           "--policy.type=forge", "--policy.stage=keypoints", "--policy.device=cpu", "--policy.hidden_dim=64",
+           "--policy.image_feature_dim=32", "--policy.keypoint_feature_dim=32", "--policy.num_blocks=1",
+           "--batch_size=2", "--steps=60", "--save_freq=20", "--wandb.enable=false", f"--output_dir={out}"]
+    env = {**os.environ, "HF_HUB_OFFLINE": "1"}
+    proc = subprocess.Popen(cmd, cwd=tmp_path, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    last = out / "checkpoints" / "last"
+    deadline = time.time() + 600
+    while not last.exists() and proc.poll() is None and time.time() < deadline:
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert last.exists(), "killed after its first checkpoint"
+    stopped = int(last.resolve().name)
+    if stopped == 60:
+        pytest.skip("the run finished before it could be killed")
+    again = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
+    assert again.returncode != 0 and again.stderr.strip().splitlines()[-1] == (
+        f"forge-train: --output_dir {out} holds a run stopped at step {stopped}: add --resume=true to continue it, "
+        "or choose another --output_dir")
+    done = subprocess.run([*cmd, "--resume=true"], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert f"resuming {out} from step {stopped}" in done.stdout
+    assert int(last.resolve().name) == 60
