@@ -67,6 +67,10 @@ def main(argv: list[str] | None = None) -> None:
     import lerobot.scripts.lerobot_train as lerobot_train
 
     argv = resumed(list(sys.argv[1:] if argv is None else argv))
+    steps = flag(argv, "steps")
+    if steps is not None and (not steps.lstrip("-").isdigit() or int(steps) < 1):
+        # lerobot-train would train nothing and exit 0 (--steps=-1) or divide by zero (--steps=0)
+        raise SystemExit(f"forge-train: --steps={steps}: the number of updates, a whole number >= 1")
     if not any(a.startswith("--num_workers") for a in argv):
         argv.append("--num_workers=0")
     # LeRobot builds the training dataset inside train() with no hook for another dataset class; the

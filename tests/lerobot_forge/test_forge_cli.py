@@ -122,3 +122,12 @@ def test_a_killed_forge_train_resumes_with_the_same_command_and_resume_true(tiny
     assert done.returncode == 0, done.stderr[-3000:]
     assert f"resuming {out} from step {stopped}" in done.stdout
     assert int(last.resolve().name) == 60
+
+
+@pytest.mark.parametrize("steps", ["0", "-1", "ten"])
+def test_forge_train_refuses_a_step_count_below_one_in_one_line(steps, tmp_path):
+    proc = subprocess.run([str(BIN / "forge-train"), "--policy.type=forge", f"--steps={steps}",
+                           f"--output_dir={tmp_path / 'run'}"], capture_output=True, text=True, timeout=300)
+    assert proc.returncode != 0 and proc.stderr.strip().splitlines()[-1] == (
+        f"forge-train: --steps={steps}: the number of updates, a whole number >= 1")
+    assert not (tmp_path / "run").exists()
