@@ -17,6 +17,14 @@ from lerobot.optim.schedulers import CosineDecayWithWarmupSchedulerConfig
 from .spec import (CONFIG_VERSION, HORIZON, N_KEYPOINTS, OBS_ENV_STATE, OBS_KEYPOINTS, OBS_KEYPOINTS_FUTURE,
                    OBS_KEYPOINTS_VISIBLE, OBS_STATE)
 
+
+class ForgeConfigError(Exception):
+    """A --policy.* value the policy cannot run with; the message names the field, the value and the fix.
+    Not a ValueError on purpose: LeRobot's config parser (draccus) replaces a ValueError raised while it
+    builds a config by "Couldn't instantiate class ForgeConfig", so the message would never reach the user
+    of lerobot-train or lerobot-eval; any other exception it prints."""
+
+
 STAGES = ("keypoints", "actions")
 PERTURB_MODES = ("independent", "drift")
 VARIANTS = ("forge", "fm", "gt_keypoints", "atm", "fm_affordance")
@@ -153,56 +161,56 @@ class ForgeConfig(PreTrainedConfig):
     def __post_init__(self):
         super().__post_init__()
         if self.stage not in STAGES:
-            raise ValueError(f"policy.stage={self.stage!r}: choose one of {STAGES}")
+            raise ForgeConfigError(f"policy.stage={self.stage!r}: choose one of {STAGES}")
         if self.variant not in VARIANTS:
-            raise ValueError(f"policy.variant={self.variant!r}: choose one of {VARIANTS}")
+            raise ForgeConfigError(f"policy.variant={self.variant!r}: choose one of {VARIANTS}")
         if not self.has_system2 and self.stage == "keypoints":
-            raise ValueError(f"policy.variant={self.variant} has no System 2: train it with --policy.stage=actions")
+            raise ForgeConfigError(f"policy.variant={self.variant} has no System 2: train it with --policy.stage=actions")
         if self.stage == "actions" and self.has_system2 and not self.keypoint_model_path and not self.pretrained_path:
-            raise ValueError(
+            raise ForgeConfigError(
                 f"policy.stage=actions --policy.variant={self.variant} needs the frozen System 2: set "
                 f"--policy.keypoint_model_path to the stage-1 (--policy.variant={self.variant}) run's "
                 "checkpoints/last/pretrained_model"
             )
         if self.variant == "fm_affordance" and not self.affordance_dir and not self.affordance_tasks:
-            raise ValueError("policy.variant=fm_affordance needs the affordance images: set --policy.affordance_dir "
+            raise ForgeConfigError("policy.variant=fm_affordance needs the affordance images: set --policy.affordance_dir "
                              "(render ToolHit's with: python -m forge_datasets.affordance --out DIR)")
         if self.keypoint_coords not in KEYPOINT_COORDS:
-            raise ValueError(f"policy.keypoint_coords={self.keypoint_coords!r}: choose one of {KEYPOINT_COORDS}")
+            raise ForgeConfigError(f"policy.keypoint_coords={self.keypoint_coords!r}: choose one of {KEYPOINT_COORDS}")
         if self.keypoint_history not in KEYPOINT_HISTORY:
-            raise ValueError(f"policy.keypoint_history={self.keypoint_history!r}: choose one of {KEYPOINT_HISTORY}")
+            raise ForgeConfigError(f"policy.keypoint_history={self.keypoint_history!r}: choose one of {KEYPOINT_HISTORY}")
         if self.keypoint_motion_scale is not None and not self.keypoint_motion_scale > 0:
-            raise ValueError(f"policy.keypoint_motion_scale must be > 0 (normalised units), got {self.keypoint_motion_scale}")
+            raise ForgeConfigError(f"policy.keypoint_motion_scale must be > 0 (normalised units), got {self.keypoint_motion_scale}")
         if self.keypoint_shift_augment < 0:
-            raise ValueError(f"policy.keypoint_shift_augment must be >= 0 pixels (0: off), got {self.keypoint_shift_augment}")
+            raise ForgeConfigError(f"policy.keypoint_shift_augment must be >= 0 pixels (0: off), got {self.keypoint_shift_augment}")
         if self.plan_cache_reuse < 0:
-            raise ValueError(f"policy.plan_cache_reuse must be >= 0 (0: no cache), got {self.plan_cache_reuse}")
+            raise ForgeConfigError(f"policy.plan_cache_reuse must be >= 0 (0: no cache), got {self.plan_cache_reuse}")
         if self.affordance_size < 8:
-            raise ValueError(f"policy.affordance_size must be >= 8 pixels, got {self.affordance_size}")
+            raise ForgeConfigError(f"policy.affordance_size must be >= 8 pixels, got {self.affordance_size}")
         for name in ("n_obs_steps", "horizon", "num_keypoints", "chunk_size", "n_action_steps", "num_inference_steps"):
             if getattr(self, name) < 1:
-                raise ValueError(f"policy.{name} must be >= 1, got {getattr(self, name)}")
+                raise ForgeConfigError(f"policy.{name} must be >= 1, got {getattr(self, name)}")
         if self.keypoint_inference_steps is not None and self.keypoint_inference_steps < 1:
-            raise ValueError(f"policy.keypoint_inference_steps must be >= 1 (or unset: policy.num_inference_steps), "
+            raise ForgeConfigError(f"policy.keypoint_inference_steps must be >= 1 (or unset: policy.num_inference_steps), "
                              f"got {self.keypoint_inference_steps}")
         if self.n_action_steps > self.chunk_size:
-            raise ValueError(f"policy.n_action_steps ({self.n_action_steps}) must be <= policy.chunk_size ({self.chunk_size})")
+            raise ForgeConfigError(f"policy.n_action_steps ({self.n_action_steps}) must be <= policy.chunk_size ({self.chunk_size})")
         if self.integrator not in ("euler", "midpoint"):
-            raise ValueError(f"policy.integrator={self.integrator!r}: choose 'euler' or 'midpoint'")
+            raise ForgeConfigError(f"policy.integrator={self.integrator!r}: choose 'euler' or 'midpoint'")
         if self.vision_backbone not in ("cnn", "resnet18"):
-            raise ValueError(f"policy.vision_backbone={self.vision_backbone!r}: choose 'cnn' or 'resnet18'")
+            raise ForgeConfigError(f"policy.vision_backbone={self.vision_backbone!r}: choose 'cnn' or 'resnet18'")
         if self.perturb_mode not in PERTURB_MODES:
-            raise ValueError(f"policy.perturb_mode={self.perturb_mode!r}: choose one of {PERTURB_MODES}")
+            raise ForgeConfigError(f"policy.perturb_mode={self.perturb_mode!r}: choose one of {PERTURB_MODES}")
         if self.action_shift_augment < 0:
-            raise ValueError(f"policy.action_shift_augment must be >= 0 pixels (0: off), got {self.action_shift_augment}")
+            raise ForgeConfigError(f"policy.action_shift_augment must be >= 0 pixels (0: off), got {self.action_shift_augment}")
         if not self.action_use_image and self.variant not in ("forge", "atm", "gt_keypoints"):
-            raise ValueError(f"policy.action_use_image=false leaves --policy.variant={self.variant} no view of the tool: "
+            raise ForgeConfigError(f"policy.action_use_image=false leaves --policy.variant={self.variant} no view of the tool: "
                              "use it with variant forge, atm or gt_keypoints")
         if self.fm_current_keypoints and self.variant not in ("fm", "fm_affordance"):
-            raise ValueError(f"policy.fm_current_keypoints is FM's x_t input; --policy.variant={self.variant} has "
+            raise ForgeConfigError(f"policy.fm_current_keypoints is FM's x_t input; --policy.variant={self.variant} has "
                              "policy.condition_current_keypoints instead")
         if not 0.0 <= self.perturb_prob <= 1.0 or not 0.0 <= self.perturb_min_px <= self.perturb_max_px:
-            raise ValueError("policy.perturb_prob must be in [0, 1] and 0 <= policy.perturb_min_px <= policy.perturb_max_px")
+            raise ForgeConfigError("policy.perturb_prob must be in [0, 1] and 0 <= policy.perturb_min_px <= policy.perturb_max_px")
 
     # ------------------------------------------------------------------ LeRobot hooks
     def get_optimizer_preset(self) -> AdamWConfig:

@@ -879,7 +879,9 @@ def test_a_checkpoint_is_chosen_on_validation_rollouts_later_on_ties(tmp_path):
     assert row["seeds"]["7"]["successes"] == 20 and row["validation"]["points"]["8"][0]["successes"] == 1
     last = {"overall": {"successes": 15, "n": 60}, "per_tool": {"book": {"successes": 15, "n": 60}},
             "seeds": {"7": {"successes": 5, "n": 30}, "8": {"successes": 10, "n": 30}}}
-    fm = {**last, "chosen": {**row, "overall": {"successes": 12, "n": 60}, "per_tool": {"book": {"successes": 12, "n": 60}}}}
+    fm = {**last, "chosen": {**row, "overall": {"successes": 12, "n": 60}, "per_tool": {"book": {"successes": 12, "n": 60}},
+                             "seeds": {"7": {"successes": 6, "n": 30}, "8": {"successes": 6, "n": 30}},
+                             "results": c(6, 30, "book") + c(6, 30, "book")}}
     forge = {**last, "chosen": row}
     h = hypotheses("main", {"forge": forge, "fm": fm})
     assert h["H1_chosen"]["tests"]["forge>fm"]["a"].startswith("30/60") and h["H1_chosen"]["verdict"] == "held against FM"

@@ -3,6 +3,7 @@
 import pytest
 import torch
 
+from lerobot_forge.configuration_forge import ForgeConfigError
 from lerobot_forge.augment import shift_augment
 
 from test_forge import make  # noqa: E402  (pytest puts this folder on sys.path)
@@ -61,5 +62,5 @@ def test_stage1_training_feeds_the_flow_shifted_inputs_only_when_asked(n):
 
 
 def test_a_negative_shift_is_refused():
-    with pytest.raises(ValueError, match="keypoint_shift_augment must be >= 0"):
+    with pytest.raises(ForgeConfigError, match="keypoint_shift_augment must be >= 0"):
         make("keypoints", keypoint_shift_augment=-1)

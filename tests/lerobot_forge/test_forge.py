@@ -9,6 +9,7 @@ import pytest
 import torch
 from lerobot.configs.types import FeatureType, PolicyFeature
 
+from lerobot_forge.configuration_forge import ForgeConfigError
 from lerobot_forge.configuration_forge import ForgeConfig
 from lerobot_forge.modeling_forge import ForgePolicy
 
@@ -224,7 +225,7 @@ def test_bad_inputs_name_the_flag_to_fix(tmp_path):
     no_kp = {k: v for k, v in inputs.items() if "keypoints" not in k}
     with pytest.raises(ValueError, match="no observation.keypoints: build it with forge-build-sim"):
         ForgePolicy(ForgeConfig(stage="keypoints", input_features=no_kp, output_features=outputs, **TINY))
-    with pytest.raises(ValueError, match="--policy.keypoint_model_path"):
+    with pytest.raises(ForgeConfigError, match="--policy.keypoint_model_path"):
         ForgeConfig(stage="actions")
     bad_k, _ = features(k=5)
     with pytest.raises(ValueError, match="--policy.num_keypoints=5"):
@@ -238,7 +239,7 @@ def test_bad_inputs_name_the_flag_to_fix(tmp_path):
     s2.save_pretrained(tmp_path / "s2")
     with pytest.raises(ValueError, match="set --policy.n_obs_steps=3"):
         make("actions", keypoint_model_path=str(tmp_path / "s2"))
-    with pytest.raises(ValueError, match="policy.stage='bogus'"):
+    with pytest.raises(ForgeConfigError, match="policy.stage='bogus'"):
         ForgeConfig(stage="bogus")
 
 

@@ -131,3 +131,13 @@ def test_forge_train_refuses_a_step_count_below_one_in_one_line(steps, tmp_path)
     assert proc.returncode != 0 and proc.stderr.strip().splitlines()[-1] == (
         f"forge-train: --steps={steps}: the number of updates, a whole number >= 1")
     assert not (tmp_path / "run").exists()
+
+
+@pytest.mark.parametrize("trainer", ["lerobot-train", "forge-train"])
+def test_a_bad_policy_value_reaches_the_user_with_the_field_and_the_fix(trainer, tiny_toolhit, tmp_path):
+    proc = subprocess.run([str(BIN / trainer), f"--dataset.repo_id={REPO}", f"--dataset.root={tiny_toolhit}",
+                           "--policy.type=forge", "--policy.stage=action", f"--output_dir={tmp_path / 'run'}"],
+                          capture_output=True, text=True, timeout=300, env={**os.environ, "HF_HUB_OFFLINE": "1"})
+    assert proc.returncode != 0
+    assert proc.stderr.strip().splitlines()[-1].strip() == "PreTrainedConfig: policy.stage='action': choose one of ('keypoints', 'actions')"
+    assert not (tmp_path / "run").exists()

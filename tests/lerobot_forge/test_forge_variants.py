@@ -4,6 +4,7 @@ condition switches, history, a stage-2 checkpoint on its own, per-sample losses.
 import pytest
 import torch
 
+from lerobot_forge.configuration_forge import ForgeConfigError
 from lerobot_forge.configuration_forge import ForgeConfig
 from lerobot_forge.modeling_forge import ForgePolicy
 
@@ -86,7 +87,7 @@ def test_affordance_variant(tmp_path):
     from forge_datasets.affordance import task_string, write_affordance_dir
 
     aff = write_affordance_dir(tmp_path / "aff", size=32, tools=["book", "scoop"])
-    with pytest.raises(ValueError, match="needs the affordance images: set --policy.affordance_dir"):
+    with pytest.raises(ForgeConfigError, match="needs the affordance images: set --policy.affordance_dir"):
         make("actions", variant="fm_affordance")
     with pytest.raises(FileNotFoundError, match="has no index.json"):
         make("actions", variant="fm_affordance", affordance_dir=str(tmp_path))

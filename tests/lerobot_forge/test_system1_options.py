@@ -4,6 +4,7 @@ no image) and FM told x_t (the control that separates FORGE's plan from its curr
 import pytest
 import torch
 
+from lerobot_forge.configuration_forge import ForgeConfigError
 from lerobot_forge.augment import shift_image
 from lerobot_forge.configuration_forge import ForgeConfig
 
@@ -29,7 +30,7 @@ def test_fm_told_x_t_reads_the_current_keypoints_and_plain_fm_does_not():
     plain = randomise(make("actions", variant="fm"))
     assert torch.equal(chunk(plain, obs), chunk(plain, moved))
     told(data)  # trains on it
-    with pytest.raises(ValueError, match="fm_current_keypoints is FM's x_t input"):
+    with pytest.raises(ForgeConfigError, match="fm_current_keypoints is FM's x_t input"):
         make("actions", variant="gt_keypoints", fm_current_keypoints=True)
 
 
@@ -46,7 +47,7 @@ def test_system1_without_its_image_ignores_the_image_and_still_reads_the_keypoin
     assert not torch.equal(chunk(seeing, obs), chunk(seeing, other))
     loss, _ = blind(data)
     assert torch.isfinite(loss)
-    with pytest.raises(ValueError, match="action_use_image=false leaves --policy.variant=fm no view"):
+    with pytest.raises(ForgeConfigError, match="action_use_image=false leaves --policy.variant=fm no view"):
         make("actions", variant="fm", action_use_image=False)
 
 
@@ -66,7 +67,7 @@ def test_plan_noise_is_per_point_and_step_or_a_drift_that_grows_over_the_horizon
         for h in range(8):
             assert torch.allclose(offset[:, h], last * (h + 1) / 8, atol=1e-5)
         assert not torch.allclose(last[:, 0], last[:, 1])  # each point its own direction
-    with pytest.raises(ValueError, match="perturb_mode='gaussian'"):
+    with pytest.raises(ForgeConfigError, match="perturb_mode='gaussian'"):
         make("actions", variant="gt_keypoints", perturb_mode="gaussian")
 
 
@@ -103,7 +104,7 @@ def test_system1_shift_moves_the_image_and_every_point_it_is_told_by_one_offset_
     env0, env1 = cond0[:, -4:].view(-1, 2, 2), cond1[:, -4:].view(-1, 2, 2)
     assert torch.allclose(env1 - env0, d_norm[:, None].expand_as(env0), atol=1e-5)
     assert torch.equal(img1, shift_image(img0, d_px.round().long(), 3))
-    with pytest.raises(ValueError, match="action_shift_augment must be >= 0"):
+    with pytest.raises(ForgeConfigError, match="action_shift_augment must be >= 0"):
         inputs, outputs = features()
         ForgeConfig(stage="actions", variant="fm", action_shift_augment=-1, input_features=inputs,
                     output_features=outputs, **TINY)

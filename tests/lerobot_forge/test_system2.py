@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 import torch
 
+from lerobot_forge.configuration_forge import ForgeConfigError
 from lerobot_forge.configuration_forge import ForgeConfig
 from lerobot_forge.modeling_forge import ForgePolicy, motion_scale_from_dataset
 
@@ -352,5 +353,5 @@ def test_system2_integrates_its_own_step_count_and_one_step_is_x0_plus_the_veloc
     policy.predict_action_chunk(b)
     assert len(calls) == 1 and len(actions) == 10
     assert ForgeConfig().keypoint_inference_steps == 1  # the default for new runs (docs/policy.md)
-    with pytest.raises(ValueError, match="keypoint_inference_steps must be >= 1"):
+    with pytest.raises(ForgeConfigError, match="keypoint_inference_steps must be >= 1"):
         make("keypoints", keypoint_inference_steps=0)
