@@ -45,6 +45,7 @@ from gym_toolhit import SETTINGS, TOOLS, ToolHitEnv
 from gym_toolhit.state import restore, snapshot
 from lerobot_forge.spec import HORIZON, UNSEEN_TOOLS
 
+
 def run_episode(env: ToolHitEnv, planner: MPPIPlanner, seed: int) -> tuple[bool, np.ndarray, list[tuple]]:
     """plan_episode's loop (forge_datasets.mppi), with a snapshot before every action: success, the
     keypoints of the frames the dataset records (T, 7, 2) and the snapshots."""
@@ -179,7 +180,7 @@ def main() -> None:
             episodes.append(rec)
             kept += 1
     summary = summarise(episodes)
-    for name in [t for t in tools] + ["seen", "unseen"]:
+    for name in list(tools) + ["seen", "unseen"]:
         s = summary.get(name)
         if not s or not s["frames"]:
             continue

@@ -20,7 +20,6 @@ tool and for the seen / unseen tools. It changes nothing in the policy: it measu
 from __future__ import annotations
 
 import argparse
-import json
 import platform
 import time
 from pathlib import Path
@@ -47,7 +46,7 @@ def plans_at(policy, frames: dict, temperature: float, seed: int = 0, steps: int
         cond = flow.condition(img, hist)
         shape = (len(img), *flow.sample_shape)
         noise = temperature * torch.randn(shape, generator=g)
-        x = integrate(lambda x, t: flow.velocity(x, t, cond), shape, steps or flow.inference_steps,
+        x = integrate(lambda x, t: flow.velocity(x, t, cond), shape, steps or flow.inference_steps,  # noqa: B023 (called inside this iteration)
                       integrator or flow.cfg.integrator, noise=noise)
         out.append(policy._denorm_kp(flow.from_flow(x, hist[:, -1])).numpy())
     return np.concatenate(out)

@@ -42,14 +42,14 @@ def configs(features, stage1_dir: Path) -> dict:
     outputs = {k: v for k, v in features.items() if v.type is FeatureType.ACTION}
     base_inputs = {k: v for k, v in inputs.items()  # the inputs the paper gives every baseline
                    if k in ("observation.state", "observation.environment_state", "observation.images.agentview")}
-    common = dict(output_features=outputs, device="cpu")
+    common = {"output_features": outputs, "device": "cpu"}
     out = {
         "diffusion": DiffusionConfig(input_features=base_inputs, pretrained_backbone_weights=None,
                                      noise_scheduler_type="DDIM", num_inference_steps=10, crop_shape=(112, 112), **common),
         "act": ACTConfig(input_features=base_inputs, pretrained_backbone_weights=None, chunk_size=8, n_action_steps=8, **common),
     }
     # System 2's motion scale sets no cost: a fixed one (lerobot-train computes it from the dataset)
-    scale = dict(keypoint_motion_scale=0.1)
+    scale = {"keypoint_motion_scale": 0.1}
     for preset in ("cpu", "paper"):
         s1 = ForgeConfig(stage="keypoints", input_features=inputs, **common, **scale, **policy_kwargs(preset))
         get_policy_class("forge")(s1).save_pretrained(stage1_dir / preset)
@@ -151,7 +151,7 @@ def main() -> None:
         results[name] = measure(name, cfg, root, args.repo_id, args.batch, args.chunks, args.train_steps)
     if "diffusion" in results:
         d = results["diffusion"]
-        for name, r in results.items():
+        for _name, r in results.items():
             if "per_chunk_ms" not in r:
                 continue
             r["chunk_speedup_vs_diffusion"] = d["per_chunk_ms"] / r["per_chunk_ms"]

@@ -20,6 +20,8 @@ Any first-frame pixel's true track follows from these (unproject with depth, fix
 it with the body, project); visible where the projected depth matches the rendered depth.
 """
 
+# ruff: noqa: B023, N806  (T: the episode length; the closures in the recording loop are called within the iteration that defines them)
+
 from __future__ import annotations
 
 import argparse

@@ -33,8 +33,8 @@ import numpy as np  # noqa: E402
 
 from forge_datasets.convert_real import DEFAULT_MASK, RealConverter  # noqa: E402
 from forge_datasets.export_sim import export, record_episodes, tracking_errors  # noqa: E402
-from forge_datasets.tracking import DEFAULT_TRACKER, TRACKERS, LKConfig, LKTracker, make_tracker  # noqa: E402
 from forge_datasets.real_io import open_input  # noqa: E402
+from forge_datasets.tracking import DEFAULT_TRACKER, TRACKERS, LKConfig, LKTracker, make_tracker  # noqa: E402
 from gym_toolhit import SETTINGS, TOOLS  # noqa: E402
 
 

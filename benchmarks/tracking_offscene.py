@@ -36,9 +36,15 @@ import numpy as np  # noqa: E402
 from forge_datasets.convert_real import DEFAULT_MASK, MIN_MASK_PIXELS, RealConverter  # noqa: E402
 from forge_datasets.dataset_format import content_sha256  # noqa: E402
 from forge_datasets.export_sim import rigid_point_tracks  # noqa: E402
-from forge_datasets.tracking import (DEFAULT_TRACKER, TRACKERS, LocalRigidTracker, make_mask, make_tracker,  # noqa: E402
-                                     tool_keypoints)
 from forge_datasets.real_io import open_input, resolve_flip  # noqa: E402
+from forge_datasets.tracking import (  # noqa: E402
+    DEFAULT_TRACKER,
+    TRACKERS,
+    LocalRigidTracker,
+    make_mask,
+    make_tracker,
+    tool_keypoints,
+)
 
 
 class Truth:
@@ -71,7 +77,7 @@ def naive_lk(frames: np.ndarray, points: np.ndarray) -> np.ndarray:
     grays = [cv2.cvtColor(np.ascontiguousarray(f), cv2.COLOR_RGB2GRAY) for f in frames]
     p = points.reshape(-1, 1, 2).astype(np.float32) - 0.5
     out = [p.reshape(-1, 2) + 0.5]
-    for a, b in zip(grays[:-1], grays[1:]):
+    for a, b in zip(grays[:-1], grays[1:], strict=False):
         q, st, _ = cv2.calcOpticalFlowPyrLK(a, b, p, None, winSize=(15, 15), maxLevel=3)
         p = np.where(st.reshape(-1, 1, 1) == 1, q, p)
         out.append(p.reshape(-1, 2) + 0.5)
@@ -111,7 +117,7 @@ def main() -> None:
                          f"benchmarks/record_robosuite.py --out {a.recordings} (in robosuite's own venv)")
     methods = ["naive LK", *TRACKERS, NO_REDETECT]
     acc = {(mk, m): {} for mk in MASKS for m in methods}
-    seconds = {m: 0.0 for m in methods}
+    seconds = dict.fromkeys(methods, 0.0)
     rows, ious, frames_total, pipeline_s = [], {mk: [] for mk in MASKS}, 0, 0.0
     for h5 in sorted(a.recordings.glob("robosuite_*.hdf5")):
         cam = h5.stem.removeprefix("robosuite_")

@@ -154,7 +154,7 @@ def main(argv=None) -> None:
     for (preset, method, mode), xs in timed.items():
         fm = timed.get((preset, "fm", mode))
         if method == "forge" and fm:
-            ratios = [a["updt_s"] / b["updt_s"] for a, b in zip(xs, fm)]
+            ratios = [a["updt_s"] / b["updt_s"] for a, b in zip(xs, fm, strict=False)]
             over_fm.setdefault(preset, {})[mode] = {"median": statistics.median(ratios), "repeats": ratios}
     print(f"\n{'preset':6} {'run':7} {'mode':7} {'updt_s':>7} {'data_s':>7} {'samples/s':>9} {'wall smp/s':>10} {'speed-up':>8}")
     for preset, by in results.items():

@@ -20,7 +20,6 @@ import imageio.v3 as iio
 from gym_toolhit.affordance import affordance_image
 from lerobot_forge.spec import TOOLS, task_description
 
-
 task_string = task_description  # ToolHit's task string for a tool (the env's and the datasets')
 
 

@@ -36,14 +36,38 @@ import numpy as np
 from tqdm import tqdm
 
 from gym_toolhit import ToolHitEnv
-from lerobot_forge.spec import (AGENT_POS_DIM, KEYPOINTS_FUTURE_IS_PAD, OBS_ENV_STATE, OBS_IMAGE, OBS_KEYPOINTS,
-                                OBS_KEYPOINTS_FUTURE, OBS_KEYPOINTS_VISIBLE, OBS_STATE, SEEN_TOOLS, SIM_BUILD_FORMAT,
-                                STATE_NAMES, TOOLS, UNSEEN_TOOLS)
+from lerobot_forge.spec import (
+    AGENT_POS_DIM,
+    KEYPOINTS_FUTURE_IS_PAD,
+    OBS_ENV_STATE,
+    OBS_IMAGE,
+    OBS_KEYPOINTS,
+    OBS_KEYPOINTS_FUTURE,
+    OBS_KEYPOINTS_VISIBLE,
+    OBS_STATE,
+    SEEN_TOOLS,
+    SIM_BUILD_FORMAT,
+    STATE_NAMES,
+    TOOLS,
+    UNSEEN_TOOLS,
+)
 
 from .cli_args import check_sim_args, sim_parser
-from .dataset_format import (ACTION_FEATURE, BUILD_META, ENV_STATE_FEATURE, SPLITS_FILE, BuildError, check_resumable,
-                             future_keypoints, keypoint_features, paper_card, replace_dir, split_record, split_root,
-                             write_json_atomic)
+from .dataset_format import (
+    ACTION_FEATURE,
+    BUILD_META,
+    ENV_STATE_FEATURE,
+    SPLITS_FILE,
+    BuildError,
+    check_resumable,
+    future_keypoints,
+    keypoint_features,
+    paper_card,
+    replace_dir,
+    split_record,
+    split_root,
+    write_json_atomic,
+)
 from .mppi import MPPIConfig, MPPIPlanner, plan_episode
 from .quiet import progress_bars_off, quiet
 from .sharded import build_sharded, shard_tools
@@ -313,7 +337,7 @@ class SimBuilder:
             scratch = self.tmp.with_name(self.tmp.name + "_splits")
             full = LeRobotDataset(self.repo_id, root=self.tmp)
             with progress_bars_off():
-                split_dataset(full, {name: eps for name, eps in split_episodes.items()}, output_dir=scratch)
+                split_dataset(full, dict(split_episodes.items()), output_dir=scratch)
             for name, eps in split_episodes.items():
                 own = [episodes_meta[i] | {"episode_index": j, "source_episode_index": i} for j, i in enumerate(eps)]
                 (scratch / name / "meta" / "toolhit_episodes.jsonl").write_text("".join(json.dumps(e) + "\n"

@@ -15,9 +15,19 @@ from pathlib import Path
 
 import numpy as np
 
-from lerobot_forge.spec import (ACTION_NAMES, ENV_STATE_DIM, ENV_STATE_NAMES, HORIZON, KEYPOINT_NAMES,
-                                KEYPOINTS_FUTURE_IS_PAD, N_KEYPOINTS, OBS_KEYPOINTS, OBS_KEYPOINTS_FUTURE,
-                                OBS_KEYPOINTS_VISIBLE, PAPER_URL)
+from lerobot_forge.spec import (
+    ACTION_NAMES,
+    ENV_STATE_DIM,
+    ENV_STATE_NAMES,
+    HORIZON,
+    KEYPOINT_NAMES,
+    KEYPOINTS_FUTURE_IS_PAD,
+    N_KEYPOINTS,
+    OBS_KEYPOINTS,
+    OBS_KEYPOINTS_FUTURE,
+    OBS_KEYPOINTS_VISIBLE,
+    PAPER_URL,
+)
 
 from . import quiet as _quiet  # noqa: F401  (the quiet defaults: SVT-AV1's banner, torchcodec's traceback)
 

@@ -13,17 +13,43 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from lerobot_forge.spec import (KEYPOINTS_FUTURE_IS_PAD, OBS_ENV_STATE, OBS_KEYPOINTS, OBS_KEYPOINTS_FUTURE,
-                                OBS_KEYPOINTS_VISIBLE, OBS_STATE, REAL_BUILD_FORMAT, STATE_NAMES, TOOLS)
+from lerobot_forge.spec import (
+    KEYPOINTS_FUTURE_IS_PAD,
+    OBS_ENV_STATE,
+    OBS_KEYPOINTS,
+    OBS_KEYPOINTS_FUTURE,
+    OBS_KEYPOINTS_VISIBLE,
+    OBS_STATE,
+    REAL_BUILD_FORMAT,
+    STATE_NAMES,
+    TOOLS,
+)
 
-from .dataset_format import (ACTION_FEATURE, BUILD_META, ENV_STATE_FEATURE, check_resumable, future_keypoints,
-                             keypoint_features, paper_card, replace_dir, write_json_atomic)
+from .dataset_format import (
+    ACTION_FEATURE,
+    BUILD_META,
+    ENV_STATE_FEATURE,
+    check_resumable,
+    future_keypoints,
+    keypoint_features,
+    paper_card,
+    replace_dir,
+    write_json_atomic,
+)
 from .quiet import progress_bars_off
 from .real_actions import clipped_count, state_and_actions
 from .real_annotations import annotation_for, annotation_key, load_annotations
 from .real_io import DEFAULT_STATE_KEYS, ConvertError, RawEpisode
-from .tracking import (DEFAULT_TRACKER, MIN_MASK_PIXELS, CoTracker, ModelLoadError, Sam2Masker, make_mask, make_tracker,
-                       tool_keypoints)
+from .tracking import (
+    DEFAULT_TRACKER,
+    MIN_MASK_PIXELS,
+    CoTracker,
+    ModelLoadError,
+    Sam2Masker,
+    make_mask,
+    make_tracker,
+    tool_keypoints,
+)
 
 DEFAULT_MASK = "auto"  # benchmarks/tracking_offscene.py, docs/real_data.md
 TRACKER_NAMES = {"cotracker": "CoTracker3", "lk": "OpenCV pyramidal Lucas-Kanade with a forward-backward check",

@@ -109,7 +109,7 @@ def _fields_2d(fields: dict, episode: str) -> dict[str, np.ndarray]:
 def list_hdf5(path: Path, camera: str, fps: float | None):
     """robomimic / robosuite: data/demo_N/{obs/<camera>_image, obs/robot0_<field>, actions}; the
     control rate from data.attrs['env_args'] (env_kwargs.control_freq) unless --fps is given."""
-    import h5py
+    import h5py  # noqa: F401  (a missing h5py is an ImportError here, not read as a damaged file below)
 
     try:
         return _list_hdf5(path, camera, fps)

@@ -13,7 +13,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from .hitpoints import geom_outline, boundary_table
+from .hitpoints import boundary_table, geom_outline
 from .tools import TOOL_SPECS
 
 HIT_RGB = (230, 20, 20)

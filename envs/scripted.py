@@ -62,7 +62,7 @@ def run_strike(env: ToolHitEnv, max_steps: int = 200, **kwargs) -> dict:
     frames = []
     wrong_contact = False
     steps = 0
-    for steps in range(1, max_steps + 1):
+    for steps in range(1, max_steps + 1):  # noqa: B007 (the count is returned)
         obs, _, terminated, truncated, info = env.step(policy())
         wrong_contact |= info["wrong_part_contact"]
         if "pixels" in obs:

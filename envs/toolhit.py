@@ -40,9 +40,7 @@ from lerobot_forge.spec import (  # noqa: F401
     task_description,
 )
 
-from . import keypoints as kp
-from . import kinematics as kin
-from . import start
+from . import keypoints as kp, kinematics as kin, start
 from .config import check_args, default_config
 from .hitpoints import boundary_table, hit_point_local
 from .rendering import CameraViews, visualization_frame
@@ -71,12 +69,12 @@ class ToolHitEnv(gym.Env):
     ):
         check_args(tool, setting, obs_type, render_mode, observation_height, observation_width,
                    visualization_height, visualization_width, success_rule)
-        self._init_kwargs = dict(
-            tool=tool, setting=setting, obs_type=obs_type, observation_height=observation_height,
-            observation_width=observation_width, render_mode=render_mode, visual_meshes=visual_meshes,
-            max_episode_steps=max_episode_steps, success_rule=success_rule,
-            visualization_height=visualization_height, visualization_width=visualization_width,
-        )
+        self._init_kwargs = {
+            "tool": tool, "setting": setting, "obs_type": obs_type, "observation_height": observation_height,
+            "observation_width": observation_width, "render_mode": render_mode, "visual_meshes": visual_meshes,
+            "max_episode_steps": max_episode_steps, "success_rule": success_rule,
+            "visualization_height": visualization_height, "visualization_width": visualization_width,
+        }
         self.cfg = default_config()
         self.tool = tool
         self.setting = int(setting)

@@ -10,7 +10,7 @@ to first order) and its motion unchanged, so the displacement targets stay what 
 from __future__ import annotations
 
 import torch
-import torch.nn.functional as F
+import torch.nn.functional as F  # noqa: N812 (torch convention)
 from torch import Tensor
 
 

@@ -14,8 +14,16 @@ from lerobot.configs.types import FeatureType, NormalizationMode, PolicyFeature
 from lerobot.optim.optimizers import AdamWConfig
 from lerobot.optim.schedulers import CosineDecayWithWarmupSchedulerConfig
 
-from .spec import (CONFIG_VERSION, HORIZON, N_KEYPOINTS, OBS_ENV_STATE, OBS_KEYPOINTS, OBS_KEYPOINTS_FUTURE,
-                   OBS_KEYPOINTS_VISIBLE, OBS_STATE)
+from .spec import (
+    CONFIG_VERSION,
+    HORIZON,
+    N_KEYPOINTS,
+    OBS_ENV_STATE,
+    OBS_KEYPOINTS,
+    OBS_KEYPOINTS_FUTURE,
+    OBS_KEYPOINTS_VISIBLE,
+    OBS_STATE,
+)
 
 
 class ForgeConfigError(Exception):

@@ -24,8 +24,14 @@ from torch import Tensor
 from .augment import shift_augment, shift_image
 from .configuration_forge import ForgeConfig
 from .history import HistoryTable
-from .loading import (affordance_images, affordance_of, load_keypoint_model, motion_scale_from_dataset,
-                      saved_config_json, upgrade_legacy_config)
+from .loading import (
+    affordance_images,
+    affordance_of,
+    load_keypoint_model,
+    motion_scale_from_dataset,
+    saved_config_json,
+    upgrade_legacy_config,
+)
 from .model_card import forge_model_card
 from .networks import ActionFlow, KeypointFlow
 from .plan_cache import PlanCache, System2ConditionCache

@@ -11,7 +11,6 @@ This is the only module that wires the environment and the policy into LeRobot; 
 import logging
 
 from forge_datasets.tracking.online import ForgeOnlineKeypointsStep  # noqa: F401  (registers forge_online_keypoints)
-
 from lerobot_forge import ForgeConfig
 
 try:

@@ -22,8 +22,18 @@ from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_IMAGES, OBS_STATE
 
 from gym_toolhit import ENV_ID
 from gym_toolhit.scoring import RULES
-from lerobot_forge.spec import (AGENT_POS_DIM, ENV_STATE_DIM, HORIZON, N_KEYPOINTS, OBS_KEYPOINTS,
-                                OBS_KEYPOINTS_FUTURE, OBS_KEYPOINTS_VISIBLE, SETTINGS, TOOLS, UNSEEN_TOOLS)
+from lerobot_forge.spec import (
+    AGENT_POS_DIM,
+    ENV_STATE_DIM,
+    HORIZON,
+    N_KEYPOINTS,
+    OBS_KEYPOINTS,
+    OBS_KEYPOINTS_FUTURE,
+    OBS_KEYPOINTS_VISIBLE,
+    SETTINGS,
+    TOOLS,
+    UNSEEN_TOOLS,
+)
 
 ToolName = Literal[TOOLS]  # draccus's choices for --env.tools, from the one list (lerobot_forge.spec)
 SettingNumber = Literal[SETTINGS]

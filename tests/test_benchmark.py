@@ -577,7 +577,7 @@ def test_across_budgets_compares_each_method_budget_to_budget_on_common_seeds(tm
         k, n = sum(x for x, _ in per_seed.values()), sum(y for _, y in per_seed.values())
         seeds = {s: rate(x, y) for s, (x, y) in per_seed.items()}
         return {"overall": rate(k, n), "seeds": seeds,
-                "chosen": {"overall": rate(k, n), "seeds": seeds, "steps": {s: step for s in per_seed},
+                "chosen": {"overall": rate(k, n), "seeds": seeds, "steps": dict.fromkeys(per_seed, step),
                            "validation": {"points": {s: [{"step": step, "successes": 5, "n": 12}] for s in per_seed}}}}
 
     def table(h: str, steps: int, **rows) -> dict:
@@ -617,8 +617,8 @@ def test_across_budgets_compares_each_method_budget_to_budget_on_common_seeds(tm
                                               forge=row({"1": (82, 270)}, 2000),
                                               forge_full=row({"1": (100, 270)}, 2000)))
     page = across_budgets_markdown(tmp_path)
-    assert (f"FORGE, System 1 also told x_t and the initial points at 8000 steps, the last checkpoints, 100/270, "
-            f"against each other row") in page
+    assert ("FORGE, System 1 also told x_t and the initial points at 8000 steps, the last checkpoints, 100/270, "
+            "against each other row") in page
     assert f"FORGE at 8000 steps 82/270 (p = {one_sided_p(100, 270, 82, 270):.3f})" in page
     full = "FORGE, System 1 also told x_t and the initial points"
     assert f"{full} at 8000 steps 100/270 (p = {one_sided_p(82, 270, 100, 270):.3f})" in page

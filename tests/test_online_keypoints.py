@@ -6,7 +6,14 @@ import numpy as np
 import pytest
 
 from forge_datasets.export_sim import record_episodes
-from forge_datasets.tracking import TRACKERS, OnlineLK, OnlineLocal, grabcut_mask, make_tracker, tool_keypoints
+from forge_datasets.tracking import (
+    TRACKERS,
+    OnlineLK,
+    OnlineLocal,
+    grabcut_mask,
+    make_tracker,
+    tool_keypoints,
+)
 
 
 @pytest.fixture(scope="module")

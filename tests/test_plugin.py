@@ -1,8 +1,8 @@
 """LeRobot finds the plugin by itself and runs ToolHit through its own CLIs."""
 
 import json
-import re
 import os
+import re
 import subprocess
 import sys
 from dataclasses import dataclass
@@ -58,9 +58,9 @@ def test_the_policy_imports_by_lerobots_three_names_without_the_simulator(tmp_pa
 
 
 def test_toolhit_parses_through_lerobot_config_parser():
-    import lerobot_policy_forge  # noqa: F401
     from lerobot.envs.configs import EnvConfig
 
+    import lerobot_policy_forge  # noqa: F401
     from lerobot_policy_forge.env_config import ToolHitEnvConfig
 
     @dataclass

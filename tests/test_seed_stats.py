@@ -14,7 +14,7 @@ def row(per_seed: dict[str, list[list[int]]]) -> dict:
     results, seeds = [], {}
     for seed, outcomes in per_seed.items():
         cs = [{"tool": t, "setting": s, "n": len(e), "successes": sum(e), "episodes": e}
-              for (t, s), e in zip([(t, s) for t in TOOLS for s in (1, 2, 3)], outcomes)]
+              for (t, s), e in zip([(t, s) for t in TOOLS for s in (1, 2, 3)], outcomes, strict=False)]
         results += cs
         seeds[seed] = summarise(cs)["overall"]
     return {**summarise(results), "seeds": seeds}

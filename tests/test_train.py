@@ -2,9 +2,9 @@
 
 import pytest
 import torch
-
 from lerobot.datasets.factory import resolve_delta_timestamps
 from lerobot.datasets.lerobot_dataset import LeRobotDataset, LeRobotDatasetMetadata
+
 from lerobot_forge.configuration_forge import ForgeConfig
 from lerobot_policy_forge.train.memory import DatasetTooLarge, InMemoryLeRobotDataset
 

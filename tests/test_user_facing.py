@@ -126,7 +126,7 @@ def test_forge_dataset_viz_saves_the_keypoints_over_the_image(tiny_toolhit, tmp_
     vis = row["observation.keypoints_visible"].numpy() > 0.5
     np.testing.assert_allclose(np.array(first.column("Points2D:positions")[0].as_py()), kp[vis], atol=1e-4)
     names = ["hit", "target", "tool0", "tool1", "tool2", "tool3", "tool4"]
-    assert first.column("Points2D:labels")[0].as_py() == [n for n, v in zip(names, vis) if v]
+    assert first.column("Points2D:labels")[0].as_py() == [n for n, v in zip(names, vis, strict=False) if v]
 
 
 @pytest.mark.slow

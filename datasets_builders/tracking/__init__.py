@@ -17,8 +17,17 @@ offline trackers and their online, frame-by-frame loops), `target` (the target p
 from .base import TARGET, TOOL_GROUP, ModelLoadError
 from .cotracker import CoTracker
 from .lk import LKConfig, LKTracker, OnlineLK
-from .masks import (MASKS, MIN_MASK_PIXELS, Sam2Masker, auto_mask, grabcut_mask, make_mask, motion_mask, static_fraction,
-                    static_pixels)
+from .masks import (
+    MASKS,
+    MIN_MASK_PIXELS,
+    Sam2Masker,
+    auto_mask,
+    grabcut_mask,
+    make_mask,
+    motion_mask,
+    static_fraction,
+    static_pixels,
+)
 from .rigid import LocalRigidTracker, OnlineLocal
 from .sampling import tool_keypoints
 from .target import TargetMatcher

@@ -60,8 +60,8 @@ class LKTracker:
     def _params(self, shape) -> dict:
         size = min(shape[:2])
         win = int(np.clip(round(self.cfg.window_frac * size) // 2 * 2 + 1, 9, 31))
-        return dict(winSize=(win, win), maxLevel=self.cfg.levels,
-                    criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 30, 0.01))
+        return {"winSize": (win, win), "maxLevel": self.cfg.levels,
+                    "criteria": (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 30, 0.01)}
 
     def _flow(self, a: np.ndarray, b: np.ndarray, pts: np.ndarray, fb_max: float, lk: dict):
         """pts (N, 2) in a -> (positions in b, trusted mask)"""
@@ -75,7 +75,7 @@ class LKTracker:
         return np.zeros((0, 2), np.float32) if c is None else c.reshape(-1, 2) + 0.5
 
     def online(self, frame0: np.ndarray, points: np.ndarray, tool_mask: np.ndarray,
-               target_image: np.ndarray | None = None) -> "OnlineLK":
+               target_image: np.ndarray | None = None) -> OnlineLK:
         return OnlineLK(self, frame0, points, tool_mask, target_image)
 
     def track(self, frames: np.ndarray, points: np.ndarray, tool_mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -52,7 +52,7 @@ class LocalRigidTracker:
         self.redetect_angles, self.redetect_scales = redetect_angles, redetect_scales
 
     def online(self, frame0: np.ndarray, points: np.ndarray, tool_mask: np.ndarray,
-               target_image: np.ndarray | None = None) -> "OnlineLocal":
+               target_image: np.ndarray | None = None) -> OnlineLocal:
         return OnlineLocal(self, frame0, points, tool_mask, target_image)
 
     def track(self, frames: np.ndarray, points: np.ndarray, tool_mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -73,7 +73,7 @@ class OnlineLocal:
         self.h, self.w = h, w = self.gray.shape
         size = min(h, w)
         win = int(np.clip(round(tr.window_frac * size) // 2 * 2 + 1, 7, 31))
-        self.lk = dict(winSize=(win, win), maxLevel=3, criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 30, 0.01))
+        self.lk = {"winSize": (win, win), "maxLevel": 3, "criteria": (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 30, 0.01)}
         self.fb_max, self.px = tr.fb_px * size / 128, size / 128  # thresholds in pixels of a 128-px image
         step = max(1, round(tr.step_frac * size))
         ys, xs = np.mgrid[step // 2 : h : step, step // 2 : w : step]
@@ -239,7 +239,7 @@ class OnlineLocal:
         found, ok = self._from_frame0(b, self.anc, guess)
         if ok.sum() < tr.reacquire_min:
             return False
-        M, inl = cv2.estimateAffinePartial2D(self.anc[ok], found[ok], method=cv2.RANSAC,
+        M, inl = cv2.estimateAffinePartial2D(self.anc[ok], found[ok], method=cv2.RANSAC,  # noqa: N806 (the affine matrix, as OpenCV names it)
                                              ransacReprojThreshold=tr.reacquire_tol_px * px)
         if M is None:
             return False

@@ -24,8 +24,13 @@ from pathlib import Path
 import numpy as np
 
 from gym_toolhit.overlay import COLOURS  # (hit, target, tool points: as env.render and forge-visualize)
-from lerobot_forge.spec import (KEYPOINTS_FUTURE_IS_PAD, OBS_ENV_STATE, OBS_KEYPOINTS, OBS_KEYPOINTS_FUTURE,
-                                OBS_KEYPOINTS_VISIBLE)
+from lerobot_forge.spec import (
+    KEYPOINTS_FUTURE_IS_PAD,
+    OBS_ENV_STATE,
+    OBS_KEYPOINTS,
+    OBS_KEYPOINTS_FUTURE,
+    OBS_KEYPOINTS_VISIBLE,
+)
 
 
 class VizError(RuntimeError):
@@ -67,8 +72,8 @@ def log_episode(dataset, episode_index: int, batch_size: int = 32) -> int:
             kp = batch[OBS_KEYPOINTS][i].numpy().reshape(k, 2)
             vis = (batch[OBS_KEYPOINTS_VISIBLE][i].numpy() > 0.5 if OBS_KEYPOINTS_VISIBLE in batch
                    else np.ones(k, bool))
-            rr.log(f"{cam}/keypoints", rr.Points2D(kp[vis], labels=[n for n, v in zip(point_names, vis) if v],
-                                                   colors=[c for c, v in zip(colours, vis) if v], radii=1.5))
+            rr.log(f"{cam}/keypoints", rr.Points2D(kp[vis], labels=[n for n, v in zip(point_names, vis, strict=False) if v],
+                                                   colors=[c for c, v in zip(colours, vis, strict=False) if v], radii=1.5))
             for j, name in enumerate(point_names):
                 rr.log(f"keypoints/{name}/x", rr.Scalars(float(kp[j, 0])))
                 rr.log(f"keypoints/{name}/y", rr.Scalars(float(kp[j, 1])))

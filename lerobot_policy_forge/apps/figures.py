@@ -23,6 +23,7 @@ import numpy as np
 
 from ..benchmark.plots import FONT, loss_plot
 
+
 def tool_tile(tool: str, size: int = 256, seed: int = 0) -> np.ndarray:
     """RGB (size, size, 3): `tool` at reset, its strikable boundary, hitting point and target drawn."""
     from gym_toolhit import ToolHitEnv

@@ -45,6 +45,7 @@ costs"); a GPU's time is not estimated (none was available to measure). The cpu 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import sys
 from pathlib import Path
@@ -240,11 +241,9 @@ def main(argv: list[str] | None = None) -> None:
 
         logs = [args.out / "logs" / f"{r}.log" for r in ("stage1", "forge")]
         if all(f.exists() for f in logs):  # the training curves of both FORGE stages, beside the success chart
-            try:
+            with contextlib.suppress(ValueError):  # runs shorter than --log-freq log no loss: no curve to draw
                 loss_plot(logs, ["stage 1: System 2 (run stage1)", "stage 2: System 1 (run forge)"],
                           args.figure.parent / "loss.png")
-            except ValueError:  # runs shorter than --log-freq log no loss: no curve to draw
-                pass
         write_report(args.results_dir, args.docs, args.figure)
         print(f"wrote {args.docs} and {args.figure}")
     except BenchmarkError as e:

@@ -87,7 +87,7 @@ def curve_plot(methods: dict[str, dict], labels: dict[str, str], logs: dict[str,
     for i, (name, m) in enumerate(methods.items()):
         c = LINE_COLOURS[i % len(LINE_COLOURS)]
         pts = [(x_of(p["step"]), y_of(p["rate"])) for p in m["curve"]["points"]]
-        for p, (x, y) in zip(m["curve"]["points"], pts):
+        for p, (x, y) in zip(m["curve"]["points"], pts, strict=False):
             cv2.line(img, (x, y_of(p["ci95"][0])), (x, y_of(p["ci95"][1])), c, 1, cv2.LINE_AA)
             cv2.circle(img, (x, y), 3, c, -1, cv2.LINE_AA)
         cv2.polylines(img, [np.array(pts, np.int32).reshape(-1, 1, 2)], False, c, 2, cv2.LINE_AA)

@@ -115,8 +115,8 @@ def gap_markdown(gap: dict) -> str:
              "| step | one sample, seen | one sample, unseen | mean of the samples, unseen | linear fit, unseen | copy, unseen |",
              "|---|---|---|---|---|---|"]
     for r in gap["curve"]:
-        cell = lambda k, g: (f"{r[k][g]['train']:.2f} / {r[k][g]['held_out']:.2f}"  # noqa: E731
-                             if k in r and g in r[k] else "--")
+        cell = lambda k, g, r=r: (f"{r[k][g]['train']:.2f} / {r[k][g]['held_out']:.2f}"  # noqa: E731
+                                  if k in r and g in r[k] else "--")
         lines.append(f"| {r['step']} | {cell('one_sample', 'seen')} | {cell('one_sample', 'unseen')} | "
                      f"{cell('mean_of_n', 'unseen')} | {cell('linear_history', 'unseen')} | {cell('copy', 'unseen')} |")
     if "unseen" in last.get("one_sample", {}):

@@ -27,8 +27,13 @@ import numpy as np
 import torch
 
 from lerobot_forge.history import episode_starts
-from lerobot_forge.spec import KEYPOINTS_FUTURE_IS_PAD, OBS_KEYPOINTS, OBS_KEYPOINTS_FUTURE, TOOLS, UNSEEN_TOOLS
-
+from lerobot_forge.spec import (
+    KEYPOINTS_FUTURE_IS_PAD,
+    OBS_KEYPOINTS,
+    OBS_KEYPOINTS_FUTURE,
+    TOOLS,
+    UNSEEN_TOOLS,
+)
 
 METRICS = ("ade", "fde", "hit")
 IMAGE_RATIO = 1.1  # System 2 reads its image when another frame's image costs it >= 10 % more ADE

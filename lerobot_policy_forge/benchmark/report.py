@@ -559,7 +559,7 @@ def across_budgets_markdown(results_dir: Path) -> str:
                 continue
             steps = sorted(by)
             said, moves = [], []  # moves: per pair of budgets, None (not judged), "flat", "rose" or "fell"
-            for a, b in zip(steps, steps[1:]):
+            for a, b in zip(steps, steps[1:], strict=False):
                 ra, rb = by[a]["row"], by[b]["row"]
                 common = [s for s in ra["seeds"] if s in rb["seeds"]]
                 if not common:

@@ -17,7 +17,18 @@ from types import SimpleNamespace
 from lerobot_forge.spec import CONFIG_VERSION, OBS_ENV_STATE, OBS_IMAGE, OBS_KEYPOINTS, OBS_KEYPOINTS_FUTURE
 
 from .results import cells, hypotheses, summarise
-from .spec import DIVERSITY_SPLITS, EVAL_TAGS, PAPER, BenchmarkError, Method, Run, methods, runs, seeded, seeded_name
+from .spec import (
+    DIVERSITY_SPLITS,
+    EVAL_TAGS,
+    PAPER,
+    BenchmarkError,
+    Method,
+    Run,
+    methods,
+    runs,
+    seeded,
+    seeded_name,
+)
 from .stats import rate
 
 BIN = Path(sys.executable).parent
@@ -493,7 +504,7 @@ def run_table(table: str, names: list[str], args) -> dict:
         with ThreadPoolExecutor(args.eval_jobs) as pool:
             done = list(pool.map(lambda j: evaluate(all_methods[j[0]], j[1], args, *j[2:]), jobs))
         eval_files.extend(done)
-        for (_, _, run, *_), info in zip(jobs, done):
+        for (_, _, run, *_), info in zip(jobs, done, strict=False):
             e = evaluation.setdefault(run, {"eval_s": 0.0, "rollouts": 0, "lerobot_eval_calls": 0})
             overall = json.loads(info.read_text())["overall"]
             e["eval_s"] += overall.get("eval_s", 0.0)
@@ -522,7 +533,7 @@ def run_table(table: str, names: list[str], args) -> dict:
                 for step in curve_steps(args.steps, args):
                     jobs += [(n, tool, run.name, None if step == args.steps else step, args.validate_episodes, "val")
                              for tool in validation_tools(run)]
-        for (n, tool, run, step, _, kind), info in zip(jobs, run_jobs(jobs)):
+        for (n, tool, _run, step, _, kind), info in zip(jobs, run_jobs(jobs), strict=False):
             if kind == "val":
                 val[n].setdefault(seed, {}).setdefault(step or args.steps, []).extend(cells(info, tool))
                 continue
@@ -536,7 +547,7 @@ def run_table(table: str, names: list[str], args) -> dict:
                     for n in names if picks[n] != args.steps for tool in all_methods[n].tools]
             for n in names:
                 chosen[n][seed] = (picks[n], [] if picks[n] != args.steps else list(cells_of[n][seed]))
-            for (n, tool, *_), info in zip(jobs, run_jobs(jobs)):
+            for (n, tool, *_), info in zip(jobs, run_jobs(jobs), strict=False):
                 chosen[n][seed][1].extend(cells(info, tool))
     evaluated = {}
     for n in names:

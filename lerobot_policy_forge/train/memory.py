@@ -13,15 +13,14 @@ from __future__ import annotations
 import logging
 
 import torch
+from lerobot.datasets.video_utils import decode_video_frames
 from torch.utils.data import Dataset
 from tqdm import tqdm
-
-from lerobot.datasets.video_utils import decode_video_frames
 
 MAX_BYTES = 16 * 2**30  # refuse datasets whose decoded frames and columns would exceed this
 
 
-class DatasetTooLarge(ValueError):
+class DatasetTooLarge(ValueError):  # noqa: N818 (public name)
     pass
 
 

@@ -364,7 +364,7 @@ def test_the_other_trackers_and_masks_convert_and_track_the_true_motion(extra, e
     print(f"{extra}: mean {errors.mean():.2f} px, p95 {np.percentile(errors, 95):.2f} px over {errors.size}")
     assert errors.mean() < 4.0 and np.percentile(errors, 95) < 12.0
     manifest = json.loads((tmp_path / "out.build" / "manifest.json").read_text())
-    given = dict(zip(extra[::2], extra[1::2]))
+    given = dict(zip(extra[::2], extra[1::2], strict=False))
     assert manifest["tracker"] == given.get("--tracker", DEFAULT_TRACKER) and manifest["mask"] == given["--mask"]
     meta = [json.loads(x) for x in (tmp_path / "out" / "meta" / "forge_real_episodes.jsonl").read_text().splitlines()]
     # which mask each episode got (motion falls back to GrabCut's where the motion gives none)

@@ -19,7 +19,7 @@ from lerobot_forge.keypoint_sampling import farthest_point_sampling
 from lerobot_forge.spec import HORIZON
 
 VARIANTS = [(t, s) for t in TOOLS for s in SETTINGS]
-SMALL = dict(observation_height=64, observation_width=64)
+SMALL = {"observation_height": 64, "observation_width": 64}
 
 
 def assert_obs_equal(a, b):
@@ -209,7 +209,7 @@ def test_reset_samples_target_and_hitting_point_from_the_seed():
 def test_registered_with_time_limit():
     env = gym.make(ENV_ID, tool="shoe", setting=1, obs_type="agent_pos", max_episode_steps=3)
     env.reset(seed=0)
-    for i in range(3):
+    for _i in range(3):
         *_, terminated, truncated, _ = env.step(np.zeros(7, dtype=np.float32) + [0, 0, 0, 0, 0, 0, 1])
     assert truncated and not terminated
     assert gym.spec(ENV_ID).max_episode_steps == gym_toolhit.default_config()["episode_length"]
@@ -262,7 +262,7 @@ def test_render_at_the_observation_size_reuses_the_observation_frame_of_the_same
 
 
 def test_render_is_visualization_sized_with_the_points_drawn():
-    from gym_toolhit import keypoints as K
+    from gym_toolhit import keypoints as K  # noqa: N812
     from gym_toolhit.camera import project
     from gym_toolhit.overlay import HIT, to_visualization_pixels
 

@@ -2,11 +2,10 @@
 
 import pytest
 import torch
-
-from lerobot_forge.configuration_forge import ForgeConfigError
-from lerobot_forge.augment import shift_augment
-
 from test_forge import make  # noqa: E402  (pytest puts this folder on sys.path)
+
+from lerobot_forge.augment import shift_augment
+from lerobot_forge.configuration_forge import ForgeConfigError
 
 
 def test_a_marked_pixel_and_its_keypoint_move_by_the_same_offset():

@@ -6,10 +6,9 @@ policy returns its starting noise whatever its weights and inputs, and these wou
 
 import pytest
 import torch
+from test_forge import batch, make, randomise  # noqa: E402  (pytest puts this folder on sys.path)
 
 from lerobot_forge.modeling_forge import ForgePolicy
-
-from test_forge import batch, make, randomise  # noqa: E402  (pytest puts this folder on sys.path)
 
 
 def actions(policy, obs, seed=7):

@@ -9,14 +9,13 @@ import pytest
 import torch
 from lerobot.configs.types import FeatureType, PolicyFeature
 
-from lerobot_forge.configuration_forge import ForgeConfigError
-from lerobot_forge.configuration_forge import ForgeConfig
+from lerobot_forge.configuration_forge import ForgeConfig, ForgeConfigError
 from lerobot_forge.modeling_forge import ForgePolicy
 
 BIN = Path(sys.executable).parent
 REPO = "local/toolhit_tiny"
-TINY = dict(image_feature_dim=32, keypoint_feature_dim=32, hidden_dim=64, num_blocks=1, time_embed_dim=16,
-            n_obs_steps=2, device="cpu", keypoint_motion_scale=0.1)
+TINY = {"image_feature_dim": 32, "keypoint_feature_dim": 32, "hidden_dim": 64, "num_blocks": 1, "time_embed_dim": 16,
+            "n_obs_steps": 2, "device": "cpu", "keypoint_motion_scale": 0.1}
 
 
 def features(k=7, h=8, size=32):

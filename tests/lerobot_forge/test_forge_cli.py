@@ -6,10 +6,9 @@ import subprocess
 
 import pytest
 import torch
+from test_forge import BIN, REPO, python_ok, run  # noqa: E402,F401  (pytest puts this folder on sys.path)
 
 from lerobot_forge.configuration_forge import ForgeConfig
-
-from test_forge import BIN, REPO, python_ok, run  # noqa: E402,F401  (pytest puts this folder on sys.path)
 
 
 @pytest.mark.slow

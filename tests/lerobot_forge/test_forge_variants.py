@@ -3,12 +3,10 @@ condition switches, history, a stage-2 checkpoint on its own, per-sample losses.
 
 import pytest
 import torch
-
-from lerobot_forge.configuration_forge import ForgeConfigError
-from lerobot_forge.configuration_forge import ForgeConfig
-from lerobot_forge.modeling_forge import ForgePolicy
-
 from test_forge import TINY, batch, features, make, randomise  # noqa: E402  (pytest puts this folder on sys.path)
+
+from lerobot_forge.configuration_forge import ForgeConfig, ForgeConfigError
+from lerobot_forge.modeling_forge import ForgePolicy
 
 
 def test_atm_tracks_only_the_tool_points(tmp_path):

@@ -2,10 +2,9 @@
 
 import numpy as np
 import torch
+from test_forge import make, randomise  # noqa: E402  (pytest puts this folder on sys.path)
 
 from lerobot_policy_forge.benchmark.planner_metric import ablated_images, evaluate_checkpoint, verdict
-
-from test_forge import make, randomise  # noqa: E402  (pytest puts this folder on sys.path)
 
 
 def frames(n=24, size=32, seed=0):

@@ -5,11 +5,10 @@ import numpy as np
 import pytest
 import torch
 from lerobot.envs.utils import preprocess_observation
+from test_forge import TINY, features  # noqa: E402  (pytest puts this folder on sys.path)
 
 from gym_toolhit import ToolHitEnv
 from lerobot_forge import ForgeConfig, ForgePolicy
-
-from test_forge import TINY, features  # noqa: E402  (pytest puts this folder on sys.path)
 
 
 def observation(size: int) -> dict:

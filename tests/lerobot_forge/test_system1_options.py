@@ -3,12 +3,10 @@ no image) and FM told x_t (the control that separates FORGE's plan from its curr
 
 import pytest
 import torch
-
-from lerobot_forge.configuration_forge import ForgeConfigError
-from lerobot_forge.augment import shift_image
-from lerobot_forge.configuration_forge import ForgeConfig
-
 from test_forge import TINY, batch, features, make, randomise  # noqa: E402  (pytest puts this folder on sys.path)
+
+from lerobot_forge.augment import shift_image
+from lerobot_forge.configuration_forge import ForgeConfig, ForgeConfigError
 
 
 def chunk(policy, obs, seed=5):

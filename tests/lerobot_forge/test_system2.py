@@ -6,12 +6,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-
-from lerobot_forge.configuration_forge import ForgeConfigError
-from lerobot_forge.configuration_forge import ForgeConfig
-from lerobot_forge.modeling_forge import ForgePolicy, motion_scale_from_dataset
-
 from test_forge import REPO, batch, make, randomise  # noqa: E402  (pytest puts this folder on sys.path)
+
+from lerobot_forge.configuration_forge import ForgeConfig, ForgeConfigError
+from lerobot_forge.modeling_forge import ForgePolicy, motion_scale_from_dataset
 
 FIXTURE = Path(__file__).parent / "fixtures" / "forge_v1_stage2"
 
