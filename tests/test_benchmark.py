@@ -259,11 +259,11 @@ def test_bad_flags_are_one_line_errors(tmp_path):
 
 
 def test_variants_refuse_missing_inputs_with_one_line_errors():
-    from lerobot_forge.configuration_forge import ForgeConfig
+    from lerobot_forge.configuration_forge import ForgeConfig, ForgeConfigError
 
-    with pytest.raises(ValueError, match="variant=atm needs the frozen System 2: set --policy.keypoint_model_path"):
+    with pytest.raises(ForgeConfigError, match="variant=atm needs the frozen System 2: set --policy.keypoint_model_path"):
         ForgeConfig(stage="actions", variant="atm")
-    with pytest.raises(ValueError, match="needs the affordance images: set --policy.affordance_dir"):
+    with pytest.raises(ForgeConfigError, match="needs the affordance images: set --policy.affordance_dir"):
         ForgeConfig(stage="actions", variant="fm_affordance")
 
 
