@@ -374,6 +374,10 @@ def test_the_page_sets_system_2_variants_side_by_side():
     one_step["curve"][-1]["system2_steps"] = 1  # how the planner table sampled it (--keypoint-steps 1)
     one_step["dataset"] = {"sha256": "4457caecf2c4"}  # the training build it was measured on
     assert "| `4457caec` | absolute | 0 | 8 | 1 | 2.30 |" in planner_variants([table("absolute", 2.5), one_step])
+    assert rows[0].endswith("| no | -- |")  # measured before the image ablations
+    blind = table("absolute", 2.3)
+    blind["verdict"].update(image_ratio=1.01, reads_image=False)
+    assert planner_variants([table("absolute", 2.5), blind]).splitlines()[-1].endswith("| no | 1.01x |")
 
 
 def test_a_system_2_run_of_another_keypoint_history_is_refused(tmp_path):

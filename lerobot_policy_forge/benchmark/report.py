@@ -613,15 +613,17 @@ def planner_variants(tables: list[dict]) -> str:
     last checkpoint: one sample on the unseen tools against copying x_t."""
     if len(tables) < 2:
         return ""
-    lines = ["System 2 variants, last checkpoint, unseen tools (one sample; ratio to copying x_t):\n",
-             "| build | keypoint history | shift augmentation (px) | stage-1 steps | sampling steps | ADE px | ratio | hitting point px | ratio | plans (<= 0.7x)? |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+    lines = ["System 2 variants, last checkpoint, unseen tools (one sample; ratio to copying x_t; the last column: ADE "
+             "with the images shuffled across frames over ADE with each frame's own, where measured):\n",
+             "| build | keypoint history | shift augmentation (px) | stage-1 steps | sampling steps | ADE px | ratio | hitting point px | ratio | plans (<= 0.7x)? | shuffled image |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for t in tables:
         last, v = t["curve"][-1], t["verdict"]
         one = last["one_sample"]["unseen"]
         lines.append(f"| {build_hash(t) or 'not recorded'} | {t['budget'].get('keypoint_history', 'absolute')} | {t['budget'].get('keypoint_shift', 0)} | "
                      f"{last['step']} | {last.get('system2_steps', 10)} | {one['ade']:.2f} | "
-                     f"{v['ade_ratio']:.2f} | {one['hit']:.2f} | {v['hit_ratio']:.2f} | {'yes' if v['plans'] else 'no'} |")
+                     f"{v['ade_ratio']:.2f} | {one['hit']:.2f} | {v['hit_ratio']:.2f} | {'yes' if v['plans'] else 'no'} | "
+                     + (f"{v['image_ratio']:.2f}x |" if "image_ratio" in v else "-- |"))
     return "\n".join(lines) + "\n"
 
 
